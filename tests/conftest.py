@@ -1,0 +1,46 @@
+"""Shared fixtures: a tiny synthetic KITTI tree generated once per test session, and the real split
+lists from ../shared (tests that use them skip cleanly when that folder is absent)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHARED_SPLITS = REPO_ROOT.parent / "shared" / "kitti_splits"
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return REPO_ROOT
+
+
+@pytest.fixture(scope="session")
+def shared_splits() -> Path:
+    if not SHARED_SPLITS.is_dir():
+        pytest.skip("../shared/kitti_splits is not available")
+    return SHARED_SPLITS
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Root of a `tiny` synthetic world (raw + stereo_2015 + odometry), generated once per session.
+
+    Tests must treat it as read-only; copy it (see `tiny_dataset_copy`) before corrupting files.
+    """
+    from undemon.data.synthetic import generate
+
+    root = tmp_path_factory.mktemp("synthetic") / "tiny"
+    generate(root, preset="tiny", seed=0)
+    return root
+
+
+@pytest.fixture
+def tiny_dataset_copy(tiny_dataset: Path, tmp_path: Path) -> Path:
+    """A private, writable copy of the tiny world (for bad-input tests)."""
+    import shutil
+
+    dst = tmp_path / "tiny"
+    shutil.copytree(tiny_dataset, dst)
+    return dst
