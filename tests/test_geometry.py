@@ -285,6 +285,15 @@ def test_inverse_warp_points_behind_camera_are_invalid() -> None:
     assert valid[0, 0, 10, 10:15].all()
 
 
+def test_inverse_warp_point_at_camera_centre_is_finite_and_invalid() -> None:
+    b, h, w = 1, 8, 12
+    warped, valid = inverse_warp(
+        texture(b, 3, h, w), torch.full((b, 1, h, w), 3.0), translation(b, tz=-3.0), intrinsics(b, cx=6, cy=4)
+    )
+    assert torch.isfinite(warped).all()
+    assert not valid.any()
+
+
 def test_inverse_warp_per_sample_poses_and_intrinsics() -> None:
     b, h, w = 3, 16, 24
     src = texture(b, 3, h, w)

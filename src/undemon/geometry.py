@@ -246,9 +246,9 @@ def inverse_warp(
         tgt_depth: ``B,1,H,W`` metric depth of the target view.
         T_tgt_to_src: ``B,4,4`` target-to-source transform.
         K: ``B,3,3`` intrinsics at this resolution (same camera for both views).
-        min_z: a projected point must have source-camera depth ``z > min_z`` (metres) to be valid; it
-            also bounds the perspective division so points behind or at the camera give finite
-            (masked) coordinates instead of ``inf``/NaN.
+        min_z: a projected point must have source-camera depth ``z > min_z`` (metres) to be valid;
+            ``|z|`` is also kept ``>= min_z`` in the perspective division so points at the camera
+            centre give finite (masked) coordinates instead of ``inf``/NaN.
 
     Returns:
         ``(warped, valid)``: ``warped`` ``B,C,H,W``; ``valid`` ``B,1,H,W`` bool, true where the point is
@@ -264,7 +264,10 @@ def inverse_warp(
     pix = _pixel_grid(h, w, src)
     proj = (homography @ pix) * tgt_depth.reshape(b, 1, h * w) + K @ trans  # B,3,H·W
     z = proj[:, 2:3]
-    uv = proj[:, :2] / z.clamp_min(min_z)
+    # Divide by the true z, only keeping it away from 0 so coordinates stay finite: points behind the
+    # camera then mirror through the pinhole exactly as the projection formula says, and it is the
+    # depth test in `valid`, not the image bounds, that rejects them.
+    uv = proj[:, :2] / torch.where(z.abs() < min_z, torch.full_like(z, min_z), z)
     u, v = uv[:, 0], uv[:, 1]
     valid = (z[:, 0] > min_z) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
     grid = torch.stack((u * (2.0 / (w - 1)) - 1.0, v * (2.0 / (h - 1)) - 1.0), dim=-1)
