@@ -189,16 +189,19 @@ def test_upsample2x_is_bilinear_half_pixel() -> None:
     torch.testing.assert_close(out[0, 0, 1], expected)
 
 
-def test_coarse_disparity_feeds_finer_scales() -> None:
-    # Changing disp4's bias changes only through disp4* (iconv3 input) what disp3…disp1 see.
+@pytest.mark.parametrize("coarse", [2, 3, 4])
+def test_each_coarse_disparity_feeds_the_next_finer_scale(coarse: int) -> None:
+    # disp_s enters the network again only as disp_s* in the next finer iconv, so shifting its bias
+    # must change disp_{s-1} and leave disp_s+1… (computed before it) exactly as they were.
     net = DispNet().eval()
     x = torch.rand(1, 3, 64, 64)
     with torch.no_grad():
         before = net(x)
-        net.pred4.bias.add_(1.0)
+        getattr(net, f"pred{coarse}").bias.add_(1.0)
         after = net(x)
-    for finer_before, finer_after in zip(before[:3], after[:3], strict=True):
-        assert not torch.allclose(finer_before, finer_after)
+    assert not torch.allclose(after[coarse - 2], before[coarse - 2], atol=1e-4, rtol=0)
+    for scale in range(coarse, 4):
+        assert torch.equal(after[scale], before[scale])
 
 
 # ------------------------------------------------------------------------------------------ DISNet
@@ -332,9 +335,8 @@ def test_posenet_scripts() -> None:
         torch.testing.assert_close(torch.jit.script(net)(x), net(x))
 
 
-@pytest.mark.filterwarnings(
-    "ignore:You are using the legacy TorchScript-based ONNX export:DeprecationWarning"
-)
+# The TorchScript-based exporter is deprecated (the dynamo one needs onnxscript) and warns twice.
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
 def test_dispnet_onnx_export_matches_onnxruntime() -> None:
     ort = pytest.importorskip("onnxruntime")
     net = DispNet().eval()
