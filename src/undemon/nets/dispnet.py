@@ -60,4 +60,5 @@ class DispNet(EncoderDecoder):
         fraction = init_disp / self.max_disp
         bias = math.log(fraction / (1.0 - fraction))
         for head in self.heads():
+            assert head.bias is not None  # the heads are built with biases; narrows the type for mypy
             nn.init.constant_(head.bias, bias)
