@@ -34,7 +34,7 @@ def upconv_relu(in_channels: int, out_channels: int) -> nn.Sequential:
     ``padding=1, output_padding=1`` gives ``out = 2·in`` (``(in-1)·2 - 2 + 3 + 1``) and makes it the
     exact transpose of the encoder's 3x3 stride-2 'same' convolution. Same kernel, stride and output size
     as the TensorFlow ``conv2d_transpose(..., padding='SAME')`` decoders of SfMLearner / UnDEMoN v1 that
-    the paper's table descends from (TF's asymmetric SAME padding shifts its sampling grid by one input
+    the paper's table descends from (TF's asymmetric SAME padding shifts the fine-resolution grid by one
     pixel, which is immaterial for a learned layer).
     Shapes: ``B,in_channels,H,W -> B,out_channels,2H,2W``.
     """
