@@ -1,0 +1,347 @@
+"""``undemon-table``: collect an ablation sweep's ``metrics.json`` files into the paper's Table 1.
+
+Usage::
+
+    undemon-table SWEEP_DIR [--out DIR] [--format md|csv|both]
+
+Every ``metrics.json`` below ``SWEEP_DIR`` (searched recursively, so a Hydra multirun folder with
+``0/``, ``1/``, … job folders works, as does a folder of separate runs) is one run. Runs are grouped by
+model variant: ``metrics.json["model"]``, or when that key is absent the choice Hydra recorded in the
+run's ``.hydra/`` folder. Rows follow the paper's Table 1: "Train set mean" (the ``baseline`` entry),
+"Ours D" (``d``), "Ours D+DIS" (``d_dis``) and "UnDEMoN 2.0" (``d_dis_p``); variants without runs are
+left out. Each cell is ``mean ± std`` of the ``test`` metrics over that variant's runs (seeds), with
+the sample standard deviation (ddof = 1).
+
+One-seed rule: the spread of a single run is unknown, not zero, so such a cell reads ``mean ± n/a`` in
+markdown and has an empty ``*_std`` field in the CSV.
+
+The table goes to stdout and to ``ablation_table.md`` / ``ablation_table.csv`` in ``SWEEP_DIR`` (or
+``--out``). A malformed or incomplete ``metrics.json``, two runs with the same model and seed, or a
+folder without runs is an error that names the file; nothing is skipped silently.
+
+This module also holds the table helpers shared with :class:`undemon.callbacks.MetricTable` (metric
+order and labels, markdown rendering, atomic writes); it only needs the standard library and
+omegaconf, so the CLI starts fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+import statistics
+import sys
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+from omegaconf import ListConfig, OmegaConf
+
+from undemon.errors import DataError, UndemonError
+
+DEPTH_METRICS: Final[tuple[tuple[str, str], ...]] = (
+    ("abs_rel", "Abs Rel"),
+    ("sq_rel", "Sq Rel"),
+    ("rmse", "RMSE"),
+    ("rmse_log", "RMSE log"),
+    ("a1", "δ<1.25"),
+    ("a2", "δ<1.25²"),
+    ("a3", "δ<1.25³"),
+)
+"""``(key, column label)`` of the depth metrics in the paper's column order."""
+
+HIGHER_IS_BETTER: Final[frozenset[str]] = frozenset({"a1", "a2", "a3"})
+"""Accuracy metrics; the others are errors (lower is better)."""
+
+MODELS: Final[tuple[tuple[str, str], ...]] = (
+    ("d", "Ours D"),
+    ("d_dis", "Ours D+DIS"),
+    ("d_dis_p", "UnDEMoN 2.0"),
+)
+"""``(model variant, row label)`` in the paper's row order."""
+
+BASELINE_LABEL: Final[str] = "Train set mean"
+OUTPUT_STEM: Final[str] = "ablation_table"
+
+
+def write_atomic(path: Path, data: str | bytes) -> None:
+    """Write ``data`` (text as UTF-8) to ``path`` so that readers see the old or the new file, never a
+    partial one: a temp file in the same folder (so the rename stays on one file system), flushed to
+    disk, then ``os.replace``. Parent folders are created."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = data.encode("utf-8") if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(payload)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """GitHub-flavoured markdown table with columns padded to equal width (readable as plain text too).
+
+    Returns the table as lines joined by ``\\n``, with a trailing newline.
+    """
+    widths = [max(len(str(c)) for c in column) for column in zip(header, *rows, strict=True)]
+
+    def line(cells: Sequence[str]) -> str:
+        return "| " + " | ".join(str(c).ljust(w) for c, w in zip(cells, widths, strict=True)) + " |"
+
+    return "\n".join([line(header), line(["-" * w for w in widths]), *map(line, rows)]) + "\n"
+
+
+# ----------------------------------------------------------------------------------------------- runs
+
+
+@dataclass(frozen=True)
+class Run:
+    """One training run of the sweep, read from its ``metrics.json``."""
+
+    path: Path
+    model: str
+    seed: int
+    test: dict[str, float]
+    baseline: dict[str, float]
+
+
+def _metric_block(path: Path, data: Mapping[str, Any], section: str) -> dict[str, float]:
+    block = data.get(section)
+    if not isinstance(block, Mapping):
+        raise DataError(
+            path, f"expected an object under '{section}' with keys {', '.join(k for k, _ in DEPTH_METRICS)}"
+        )
+    values: dict[str, float] = {}
+    for key, _ in DEPTH_METRICS:
+        value = block.get(key)
+        # bool is an int subclass; "true" is never a metric value.
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise DataError(path, f"'{section}.{key}' must be a finite number, got {value!r}")
+        values[key] = float(value)
+    return values
+
+
+def _hydra_record(run_dir: Path, key: str) -> str | None:
+    """The value Hydra recorded for ``key`` (``model`` or ``seed``) in ``run_dir/.hydra``, or ``None``.
+
+    Looked up, in order: ``hydra.yaml`` ``hydra.runtime.choices`` (the config-group choice even when an
+    experiment file picked it), the command-line ``overrides.yaml`` (``key=v``, ``+key=v``, ``++key=v``),
+    and ``config.yaml`` (``seed``, or ``model.name`` for the model).
+    """
+    hydra_dir = run_dir / ".hydra"
+    sources = (
+        ("hydra.yaml", f"hydra.runtime.choices.{key}"),
+        ("overrides.yaml", None),
+        ("config.yaml", "model.name" if key == "model" else key),
+    )
+    for name, select in sources:
+        file = hydra_dir / name
+        if not file.is_file():
+            continue
+        try:
+            loaded = OmegaConf.load(file)
+        except Exception as exc:  # omegaconf raises several yaml/parser types
+            raise DataError(file, f"cannot parse YAML: {exc}") from exc
+        if isinstance(loaded, ListConfig):  # overrides.yaml: a list of "key=value" strings
+            for override in loaded:
+                lhs, sep, rhs = str(override).partition("=")
+                if sep and lhs.lstrip("+") == key:
+                    return rhs
+        elif select is not None:
+            value = OmegaConf.select(loaded, select, default=None, throw_on_missing=False)
+            if isinstance(value, str | int) and not isinstance(value, bool):
+                return str(value)
+    return None
+
+
+def load_run(path: Path) -> Run:
+    """Read and validate one run's ``metrics.json`` (model and seed may come from ``.hydra/``)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(path, f"not a readable JSON file: {exc}") from exc
+    if not isinstance(data, dict):
+        raise DataError(path, f"expected a JSON object, got {type(data).__name__}")
+
+    # .hydra/ is read only when metrics.json lacks the key, so its absence never matters otherwise.
+    model = data["model"] if "model" in data else _hydra_record(path.parent, "model")
+    known = [m for m, _ in MODELS]
+    if model not in known:
+        raise DataError(
+            path,
+            f"model variant {model!r} is not one of {', '.join(known)} "
+            "(taken from 'model', else from .hydra/hydra.yaml, overrides.yaml or config.yaml)",
+        )
+    seed: Any = data["seed"] if "seed" in data else _hydra_record(path.parent, "seed")
+    # int("1") for a value read from YAML; bools and floats are not seeds.
+    if isinstance(seed, str) and seed.lstrip("-").isdigit():
+        seed = int(seed)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise DataError(path, f"'seed' must be an integer (in metrics.json or .hydra/), got {seed!r}")
+    return Run(path, model, seed, _metric_block(path, data, "test"), _metric_block(path, data, "baseline"))
+
+
+def find_runs(sweep_dir: Path) -> list[Run]:
+    """Every run under ``sweep_dir`` (recursive search for ``metrics.json``), sorted by path.
+
+    Raises:
+        DataError: no folder, no runs, an invalid file, or two runs of the same model and seed (their
+            average would weigh that seed twice).
+    """
+    if not sweep_dir.is_dir():
+        raise DataError(sweep_dir, "not a directory")
+    paths = sorted(sweep_dir.rglob("metrics.json"))
+    if not paths:
+        raise DataError(sweep_dir, "no metrics.json found below this folder (each finished run writes one)")
+    runs: list[Run] = []
+    seen: dict[tuple[str, int], Path] = {}
+    for path in paths:
+        run = load_run(path)
+        other = seen.setdefault((run.model, run.seed), path)
+        if other != path:
+            raise DataError(path, f"same model '{run.model}' and seed {run.seed} as {other}")
+        runs.append(run)
+    return runs
+
+
+# ------------------------------------------------------------------------------------------- the table
+
+
+@dataclass(frozen=True)
+class Row:
+    """One table row: per-metric mean and sample std (``None`` with a single run) over ``n_runs`` runs.
+
+    A model row's runs all have distinct seeds (see :func:`find_runs`); the baseline row pools every run.
+    """
+
+    label: str
+    model: str
+    supervision: str
+    n_runs: int
+    seeds: tuple[int, ...]
+    mean: dict[str, float]
+    std: dict[str, float | None]
+
+
+def _row(
+    label: str, model: str, supervision: str, runs: Sequence[Run], blocks: Sequence[dict[str, float]]
+) -> Row:
+    mean = {k: statistics.fmean(b[k] for b in blocks) for k, _ in DEPTH_METRICS}
+    std = {k: statistics.stdev(b[k] for b in blocks) if len(blocks) > 1 else None for k, _ in DEPTH_METRICS}
+    return Row(label, model, supervision, len(runs), tuple(sorted({r.seed for r in runs})), mean, std)
+
+
+def summarise(runs: Sequence[Run]) -> list[Row]:
+    """Table rows in the paper's order: the train-set-mean baseline (over all runs, since every run
+    evaluates it on the same test split), then one row per model variant that has runs.
+
+    The supervision column follows the paper: the baseline uses ground-truth depth (D), our models are
+    trained on stereo pairs / monocular sequences (MS).
+    """
+    rows = [_row(BASELINE_LABEL, "", "D", runs, [r.baseline for r in runs])]
+    for model, label in MODELS:
+        group = [r for r in runs if r.model == model]
+        if group:
+            rows.append(_row(label, model, "MS", group, [r.test for r in group]))
+    return rows
+
+
+def format_cell(mean: float, std: float | None) -> str:
+    """``"0.1234 ± 0.0056"``; ``"0.1234 ± n/a"`` for a single run (see the module docstring)."""
+    return f"{mean:.4f} ± {'n/a' if std is None else f'{std:.4f}'}"
+
+
+def _best(rows: Sequence[Row]) -> dict[str, float]:
+    """Best model mean per metric (the paper sets it in bold); the baseline row does not compete."""
+    models = [r for r in rows if r.model]
+    pick = {k: (max if k in HIGHER_IS_BETTER else min) for k, _ in DEPTH_METRICS}
+    return {k: pick[k](r.mean[k] for r in models) for k in pick} if len(models) > 1 else {}
+
+
+def render_markdown(rows: Sequence[Row]) -> str:
+    """The paper's Table 1 layout; the best model value of each column is bold."""
+    best = _best(rows)
+    header = ["Method", "Supervision", "Runs", *(label for _, label in DEPTH_METRICS)]
+    body = []
+    for row in rows:
+        cells = []
+        for key, _ in DEPTH_METRICS:
+            cell = format_cell(row.mean[key], row.std[key])
+            cells.append(f"**{cell}**" if row.model and best.get(key) == row.mean[key] else cell)
+        body.append([row.label, row.supervision, str(row.n_runs), *cells])
+    return markdown_table(header, body)
+
+
+def render_csv(rows: Sequence[Row]) -> str:
+    """One line per row: ``<metric>_mean`` / ``<metric>_std`` columns to 10 significant digits (std empty
+    for a single run) and the distinct seeds as ``0;1;2``."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(
+        [
+            "method",
+            "model",
+            "supervision",
+            "n_runs",
+            "seeds",
+            *(f"{k}_{s}" for k, _ in DEPTH_METRICS for s in ("mean", "std")),
+        ]
+    )
+    for row in rows:
+        stats = [
+            v
+            for k, _ in DEPTH_METRICS
+            for v in (f"{row.mean[k]:.10g}", "" if row.std[k] is None else f"{row.std[k]:.10g}")
+        ]
+        writer.writerow(
+            [row.label, row.model, row.supervision, row.n_runs, ";".join(map(str, row.seeds)), *stats]
+        )
+    return out.getvalue()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``undemon-table``; returns the exit status (0 ok, 2 bad input)."""
+    parser = argparse.ArgumentParser(
+        prog="undemon-table",
+        description="Collect every run's metrics.json below SWEEP_DIR into the paper's Table 1 "
+        "(mean ± std over seeds).",
+        epilog="With a single seed the spread is unknown: cells read 'mean ± n/a' (empty *_std in the CSV).",
+    )
+    parser.add_argument(
+        "sweep_dir", metavar="SWEEP_DIR", type=Path, help="multirun folder (searched recursively)"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="folder for ablation_table.md/.csv (default: SWEEP_DIR)"
+    )
+    parser.add_argument(
+        "--format", choices=("md", "csv", "both"), default="both", help="which file(s) to write"
+    )
+    args = parser.parse_args(argv)
+
+    try:
+        rows = summarise(find_runs(args.sweep_dir))
+    except UndemonError as exc:
+        print(f"undemon-table: error: {exc}", file=sys.stderr)
+        return 2
+    out_dir: Path = args.out if args.out is not None else args.sweep_dir
+    rendered = {"md": render_markdown(rows), "csv": render_csv(rows)}
+    formats = ("md", "csv") if args.format == "both" else (args.format,)
+    print(rendered[formats[0]], end="")
+    for fmt in formats:
+        target = out_dir / f"{OUTPUT_STEM}.{fmt}"
+        write_atomic(target, rendered[fmt])
+        print(f"wrote {target}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
