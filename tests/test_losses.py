@@ -1,0 +1,242 @@
+"""Known-answer tests for undemon.losses."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from undemon.geometry import warp_horizontal
+from undemon.losses import (
+    appearance_loss,
+    charbonnier,
+    lr_consistency_loss,
+    smoothness_loss,
+    smoothness_weight,
+    ssim,
+)
+
+C1, C2 = 0.01**2, 0.03**2
+FLOOR = (1e-3) ** (2 * 0.45)  # ρ(0) with the default Charbonnier parameters
+
+
+def texture(b: int, c: int, h: int, w: int) -> torch.Tensor:
+    y = torch.arange(h, dtype=torch.float32).view(1, 1, h, 1)
+    x = torch.arange(w, dtype=torch.float32).view(1, 1, 1, w)
+    phase = torch.arange(b * c, dtype=torch.float32).view(b, c, 1, 1)
+    return (
+        0.5 + 0.25 * torch.sin(0.31 * x + 0.17 * y + phase) + 0.2 * torch.cos(0.13 * x - 0.23 * y + 2 * phase)
+    )
+
+
+# ------------------------------------------------------------------------------------ charbonnier
+
+
+def test_charbonnier_hand_values() -> None:
+    assert charbonnier(torch.tensor(0.0)).item() == pytest.approx(FLOOR, rel=1e-6)
+    # (3² + 4²)^0.5 = 5, and the penalty is even.
+    torch.testing.assert_close(
+        charbonnier(torch.tensor([3.0, -3.0]), alpha=0.5, eps=4.0), torch.tensor([5.0, 5.0])
+    )
+    assert charbonnier(torch.zeros(2, 3, 4, 5)).shape == (2, 3, 4, 5)
+
+
+# ------------------------------------------------------------------------------------------ ssim
+
+
+def test_ssim_of_identical_images_is_one() -> None:
+    x = texture(2, 3, 10, 12)
+    valid = ssim(x, x)
+    assert valid.shape == (2, 3, 8, 10)
+    torch.testing.assert_close(valid, torch.ones_like(valid), atol=1e-5, rtol=0)
+    same = ssim(x, x, padding="reflect")
+    assert same.shape == (2, 3, 10, 12)
+    torch.testing.assert_close(same, torch.ones_like(same), atol=1e-5, rtol=0)
+
+
+def test_ssim_against_constant_image_hand_value() -> None:
+    # x = single 1 in a 3x3 window of zeros: μx = 1/9, σx² = 1/9 - 1/81 = 8/81; y = 0.5 constant:
+    # μy = 0.5, σy = σxy = 0.
+    x = torch.zeros(1, 1, 3, 3)
+    x[0, 0, 1, 1] = 1.0
+    y = torch.full((1, 1, 3, 3), 0.5)
+    expected = (2 * (1 / 9) * 0.5 + C1) * C2 / (((1 / 81) + 0.25 + C1) * (8 / 81 + C2))
+    out = ssim(x, y)
+    assert out.shape == (1, 1, 1, 1)
+    assert out.item() == pytest.approx(expected, rel=1e-4)
+    assert expected == pytest.approx(0.003827, abs=1e-6)
+
+
+def test_ssim_reflect_interior_equals_valid_map() -> None:
+    g = torch.Generator().manual_seed(0)
+    x, y = torch.rand(1, 3, 7, 9, generator=g), torch.rand(1, 3, 7, 9, generator=g)
+    torch.testing.assert_close(ssim(x, y, padding="reflect")[..., 1:-1, 1:-1], ssim(x, y))
+
+
+def test_ssim_reflect_corner_window_mirrors_without_repeating_the_edge() -> None:
+    # Reflection padding mirrors about the edge pixel: the corner window uses rows/cols (1, 0, 1).
+    g = torch.Generator().manual_seed(1)
+    x, y = torch.rand(1, 2, 5, 6, generator=g), torch.rand(1, 2, 5, 6, generator=g)
+    idx = torch.tensor([1, 0, 1])
+    corner = lambda t: t[..., idx, :][..., idx]
+    torch.testing.assert_close(ssim(x, y, padding="reflect")[..., :1, :1], ssim(corner(x), corner(y)))
+
+
+def test_ssim_rejects_unknown_padding() -> None:
+    with pytest.raises(ValueError, match="padding"):
+        ssim(torch.zeros(1, 1, 3, 3), torch.zeros(1, 1, 3, 3), padding="same")  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------------------------------------ appearance
+
+
+def test_appearance_of_identical_images_is_the_charbonnier_floor() -> None:
+    x = texture(2, 3, 8, 10)
+    assert appearance_loss(x, x).item() == pytest.approx(FLOOR, rel=1e-5)
+    assert appearance_loss(x, x, charb_alpha=0.5, charb_eps=0.01).item() == pytest.approx(0.01, rel=1e-5)
+
+
+def test_appearance_hand_value_for_constant_images() -> None:
+    # Two constants a, b: σ = 0, so SSIM = (2ab + C1)/(a² + b² + C1) and |I - Ĩ| = |a - b|.
+    a, b, alpha = 0.5, 0.7, 0.85
+    s = (2 * a * b + C1) / (a * a + b * b + C1)
+    rho = lambda v: (v * v + 1e-6) ** 0.45
+    expected = alpha * rho((1 - s) / 2) + (1 - alpha) * rho(b - a)
+    # float64: in float32, E[x²] - μ² leaves ~1e-7 of rounding next to C2 = 9e-4, i.e. ~1e-4 on SSIM.
+    target, estimate = (torch.full((1, 3, 5, 5), v, dtype=torch.float64) for v in (a, b))
+    loss = appearance_loss(target, estimate, alpha=alpha)
+    assert loss.item() == pytest.approx(expected, rel=1e-9)
+
+
+def test_appearance_mask_excludes_every_window_touching_an_invalid_pixel() -> None:
+    target = texture(1, 3, 9, 9)
+    estimate = target.clone()
+    estimate[..., 4, 4] += 0.5
+    mask = torch.ones(1, 1, 9, 9, dtype=torch.bool)
+    mask[..., 4, 4] = False
+    assert appearance_loss(target, estimate).item() > FLOOR * 1.5
+    # Without eroding the mask the 8 other SSIM windows containing (4, 4) would still count.
+    assert appearance_loss(target, estimate, mask=mask).item() == pytest.approx(FLOOR, rel=1e-5)
+
+
+def test_appearance_masked_mean_hand_value() -> None:
+    # Only the L1 term differs from its floor; its masked mean covers the 3 valid channels x 10 pixels.
+    target = torch.full((1, 3, 4, 5), 0.5)
+    estimate = target.clone()
+    estimate[..., 0, 0] = 0.9  # invalid pixel
+    estimate[..., 3, 4] = 0.6  # valid pixel in no SSIM window that the eroded mask keeps
+    mask = torch.zeros(1, 1, 4, 5)
+    mask[..., 2:, :] = 1.0
+    rho = lambda v: (v * v + 1e-6) ** 0.45
+    l1 = (9 * rho(0.0) + rho(0.1)) / 10
+    # Eroded mask: SSIM map is 2x3; its row 1 (windows over image rows 1..3) touches row 1 -> all invalid.
+    expected = 0.15 * l1  # SSIM term: empty mask contributes 0
+    loss = appearance_loss(target, estimate, mask=mask)
+    assert loss.item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_appearance_empty_mask_is_zero_not_nan() -> None:
+    target = texture(1, 3, 6, 6)
+    estimate = torch.zeros_like(target, requires_grad=True)
+    loss = appearance_loss(target, estimate, mask=torch.zeros(1, 1, 6, 6, dtype=torch.bool))
+    loss.backward()
+    assert loss.item() == 0.0
+    assert estimate.grad is not None and torch.isfinite(estimate.grad).all()
+
+
+# ------------------------------------------------------------------------------------ smoothness
+
+
+def test_smoothness_of_constant_disparity_is_the_floor_with_zero_gradient() -> None:
+    disp = torch.full((2, 1, 6, 8), 0.1, requires_grad=True)
+    loss = smoothness_loss(disp, texture(2, 3, 6, 8))
+    loss.backward()
+    # One ρ(0) per direction: the constant floor of the Charbonnier penalty, i.e. zero excess.
+    assert loss.item() == pytest.approx(2 * FLOOR, rel=1e-6)
+    assert disp.grad is not None and disp.grad.abs().max() == 0
+
+
+@pytest.mark.parametrize("transpose", [False, True])
+def test_smoothness_step_is_damped_by_image_edge(transpose: bool) -> None:
+    # Disparity step s between columns 3 and 4; image step g at the same place in one of three channels,
+    # so |∂I| = g/3 and the step costs ρ(s·e^{-g/3}) instead of ρ(s) on a flat image.
+    h, w, s, g = 5, 8, 0.2, 0.9
+    disp = torch.zeros(1, 1, h, w)
+    disp[..., 4:] = s
+    img = torch.full((1, 3, h, w), 0.3)
+    img[:, 1, :, 4:] += g
+    flat = torch.full_like(img, 0.3)
+    if transpose:  # the same step along y exercises the y term
+        disp, img, flat = (t.transpose(-1, -2) for t in (disp, img, flat))
+    rho = lambda v: (v * v + 1e-6) ** 0.45
+    count = h * (w - 1)  # pixels of the difference map along the step direction
+
+    def excess(image: torch.Tensor) -> float:
+        # Remove the floors; what remains is the cost of the h step pixels.
+        return (smoothness_loss(disp, image).item() - 2 * FLOOR) * count / h
+
+    assert excess(flat) == pytest.approx(rho(s) - FLOOR, rel=1e-4)
+    assert excess(img) == pytest.approx(rho(s * math.exp(-g / 3)) - FLOOR, rel=1e-4)
+
+
+def test_smoothness_weight_per_scale() -> None:
+    assert [smoothness_weight(s) for s in range(4)] == [0.1, 0.05, 0.025, 0.0125]
+    assert smoothness_weight(2, base=1.0) == 0.25
+
+
+# ---------------------------------------------------------------------------------- LR consistency
+
+
+def test_lr_constant_consistent_pair_is_zero() -> None:
+    d = torch.full((2, 1, 6, 32), 5 / 32)
+    assert lr_consistency_loss(d, d).item() == pytest.approx(0.0, abs=1e-7)
+
+
+def test_lr_slanted_consistent_pair_is_zero() -> None:
+    # Disparities in px: D_l(x) = min(x/2, 4) and D_r(x') = min(x', 4). A left pixel x lands at
+    # x' = x - D_l(x), where D_r(x') = D_l(x), and back; both are piecewise linear with kinks at integer
+    # columns, so bilinear sampling reproduces them exactly.
+    w = 32
+    x = torch.arange(w, dtype=torch.float32)
+    d_l = (x / 2).clamp(max=4).div(w).expand(1, 1, 3, w)
+    d_r = x.clamp(max=4).div(w).expand(1, 1, 3, w)
+    torch.testing.assert_close(warp_horizontal(d_r, -d_l), d_l, atol=1e-7, rtol=0)
+    assert lr_consistency_loss(d_l, d_r).item() == pytest.approx(0.0, abs=1e-7)
+    # The rightmost columns of the right view look beyond the left image: with zero padding they read
+    # disparity 0 instead of the replicated 4 px.
+    assert lr_consistency_loss(d_l, d_r, padding_mode="zeros").item() > 1e-3
+
+
+def test_lr_inconsistent_constant_pair_hand_value() -> None:
+    d_l, d_r = torch.full((1, 1, 4, 16), 0.1), torch.full((1, 1, 4, 16), 0.15)
+    assert lr_consistency_loss(d_l, d_r).item() == pytest.approx(2 * 0.05, rel=1e-5)
+
+
+def test_lr_zero_padding_border_hand_value() -> None:
+    # Monodepth semantics: with d = k/W the k out-of-view columns of each view read disparity 0.
+    w, k = 32, 5
+    d = torch.full((1, 1, 4, w), k / w)
+    assert lr_consistency_loss(d, d, padding_mode="zeros").item() == pytest.approx(
+        2 * (k / w) * k / w, rel=1e-5
+    )
+
+
+# ------------------------------------------------------------------------------------- gradients
+
+
+def test_losses_are_differentiable_wrt_disparity() -> None:
+    g = torch.Generator().manual_seed(0)
+    b, h, w = 2, 8, 16
+    left, right = texture(b, 3, h, w), texture(b, 3, h, w).flip(-1)
+    disp = (torch.rand(b, 2, h, w, generator=g) * 0.1 + 0.02).requires_grad_()
+    d_l, d_r = disp[:, :1], disp[:, 1:]
+    losses = {
+        "appearance": appearance_loss(left, warp_horizontal(right, -d_l)),
+        "smoothness": smoothness_loss(d_l, left),
+        "lr": lr_consistency_loss(d_l, d_r),
+    }
+    for name, loss in losses.items():
+        (grad,) = torch.autograd.grad(loss, disp)
+        assert torch.isfinite(grad).all(), name
+        assert grad.abs().sum() > 0, name
