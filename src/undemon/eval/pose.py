@@ -1,0 +1,354 @@
+"""Odometry evaluation: snippet ATE (scale-aligned and metric), rotation error, trajectory files and plot.
+
+Protocol (`shared/reference/evaluation_protocol.md` §3): the sequence is cut into n-frame snippets (n = 3
+in the paper's Table 3, 5 in SfMLearner/monodepth2), every snippet expressed in the coordinates of its
+first frame, ``inv(P_first)·P_j``, for the ground truth and the prediction alike. Per snippet:
+
+* ATE (SfMLearner's ``compute_ate``): move the prediction so its first point is the GT's, scale it by the
+  least-squares ``s = Σ gt·pred / Σ pred²`` (aligned, SfMLearner) or not at all (metric: stereo training
+  gives scale, as UnDEMoN v1's current scripts), then ``sqrt(Σ_j ||s·pred_j - gt_j||²) / n`` — the division
+  by n comes *after* the square root (so it is RMSE/√n, not an RMSE);
+* RE (SfmLearner-Pytorch): mean over the snippet's frames of the angle of ``R_gt·R_predᵀ``.
+
+Mean and (population) std over snippets are reported.
+
+Poses here are 4x4 "pose" matrices (camera-j coordinates -> reference coordinates), the KITTI
+``poses/XX.txt`` convention. The networks predict ``T_{target→source}`` point transforms (design.md), i.e.
+inverse poses; :func:`window_snippet` and :func:`steps_from_windows` convert.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image, ImageDraw
+from torch import Tensor
+
+from undemon.eval.depth import PerImageMetric
+
+ArrayLike = Tensor | np.ndarray
+
+
+def _f64(x: ArrayLike) -> Tensor:
+    return torch.as_tensor(x, dtype=torch.float64)
+
+
+# --------------------------------------------------------------------------------------------------
+# Per-snippet errors
+# --------------------------------------------------------------------------------------------------
+
+
+def compute_ate(gt_xyz: ArrayLike, pred_xyz: ArrayLike, align_scale: bool = True) -> float:
+    """Absolute trajectory error of one snippet (SfMLearner).
+
+    Args:
+        gt_xyz: ``[n, 3]`` GT camera positions.
+        pred_xyz: ``[n, 3]`` predicted positions.
+        align_scale: True = least-squares scale alignment (SfMLearner protocol); False = metric.
+
+    Returns:
+        ``sqrt(Σ_j ||s·(pred_j + gt_0 - pred_0) - gt_j||²) / n``.
+    """
+    gt, pred = _f64(gt_xyz), _f64(pred_xyz)
+    if gt.shape != pred.shape or gt.dim() != 2 or gt.shape[1] != 3:
+        raise ValueError(f"expected two [n, 3] arrays, got {tuple(gt.shape)} and {tuple(pred.shape)}")
+    pred = pred + (gt[0] - pred[0])
+    scale = (gt * pred).sum() / (pred**2).sum() if align_scale else 1.0
+    return float(((scale * pred - gt) ** 2).sum().sqrt() / gt.shape[0])
+
+
+def rotation_angle(rotation: ArrayLike) -> Tensor:
+    """Rotation angles (rad) of ``[..., 3, 3]`` rotation matrices, via ``atan2(sin, cos)`` (stable near 0)."""
+    r = _f64(rotation)
+    sin2 = torch.stack(
+        [r[..., 0, 1] - r[..., 1, 0], r[..., 1, 2] - r[..., 2, 1], r[..., 0, 2] - r[..., 2, 0]], dim=-1
+    ).norm(dim=-1)
+    cos2 = r.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0
+    return torch.atan2(sin2, cos2)
+
+
+def rotation_error(R_gt: ArrayLike, R_pred: ArrayLike) -> float:
+    """Rotation error (rad) of one snippet: mean over its n frames of the angle of ``R_gt·R_predᵀ``.
+
+    Args:
+        R_gt, R_pred: ``[n, 3, 3]`` rotations of the snippet's frames in its first frame (the first is the
+            identity for both, so it contributes 0 and the mean divides by n, as SfmLearner-Pytorch).
+    """
+    gt, pred = _f64(R_gt), _f64(R_pred)
+    if gt.shape != pred.shape or gt.shape[-2:] != (3, 3):
+        raise ValueError(f"expected two [n, 3, 3] arrays, got {tuple(gt.shape)} and {tuple(pred.shape)}")
+    return float(rotation_angle(gt @ pred.transpose(-1, -2)).mean())
+
+
+# --------------------------------------------------------------------------------------------------
+# Snippets
+# --------------------------------------------------------------------------------------------------
+
+
+def snippet_poses(poses: ArrayLike, start: int, length: int) -> Tensor:
+    """``[length, 4, 4]``: poses of frames ``start … start+length-1`` in frame ``start``, ``inv(P_s)·P_j``.
+
+    Args:
+        poses: ``[N, 4, 4]`` poses in one reference frame (KITTI ``poses/XX.txt`` or a chained prediction).
+    """
+    p = _f64(poses)
+    if start < 0 or start + length > p.shape[0]:
+        raise ValueError(f"snippet {start}..{start + length - 1} is outside the {p.shape[0]} poses")
+    return torch.linalg.solve(p[start], p[start : start + length])
+
+
+def all_snippets(poses: ArrayLike, length: int) -> Tensor:
+    """``[N - length + 1, length, 4, 4]``: every full snippet (starts ``0 … N-length``), as SfMLearner."""
+    p = _f64(poses)
+    if length < 2 or length > p.shape[0]:
+        raise ValueError(f"snippet length must be in 2..{p.shape[0]}, got {length}")
+    return torch.stack([snippet_poses(p, s, length) for s in range(p.shape[0] - length + 1)])
+
+
+def window_snippet(to_frame: ArrayLike) -> Tensor:
+    """Poses ``[n, 4, 4]`` of a window's frames in its first frame, from one PoseNet pass.
+
+    Args:
+        to_frame: ``[n, 4, 4]``, entry i = ``T_{target→frame i}`` (points in target coordinates to frame i's)
+            for the window's frames in time order, the identity at the target.
+
+    Frame i's pose in target coordinates is ``inv(T_{target→i})``, so in the first frame it is
+    ``T_{target→0}·inv(T_{target→i})`` (SfMLearner's ``first_pose·inv(this_pose)``).
+    """
+    t = _f64(to_frame)
+    return t[0] @ torch.linalg.inv(t)
+
+
+def steps_from_windows(windows: Sequence[ArrayLike], target_index: int) -> Tensor:
+    """Consecutive motions ``[N-1, 4, 4]``, entry t = ``T_{t→t+1}``, from overlapping PoseNet windows.
+
+    Args:
+        windows: window k covers frames ``k … k+n-1`` of an N-frame sequence (``len(windows) = N - n + 1``),
+            each ``[n, 4, 4]`` as :func:`window_snippet` takes.
+        target_index: position of the target in a window (n = 3: 1; n = 2: 0).
+
+    Step t is read from the window whose target is t, where ``T_{t→t+1}`` is a direct network output; the
+    first and last frames, which are no window's target, use the nearest window:
+    ``T_{t→t+1} = T_{c→t+1}·inv(T_{c→t})`` with c that window's target.
+    """
+    n = _f64(windows[0]).shape[0]
+    num_poses = len(windows) + n - 1
+    steps = []
+    for t in range(num_poses - 1):
+        k = min(max(t - target_index, 0), len(windows) - 1)
+        w = _f64(windows[k])
+        steps.append(w[t + 1 - k] @ torch.linalg.inv(w[t - k]))
+    return torch.stack(steps)
+
+
+def chain_steps(steps: ArrayLike) -> Tensor:
+    """Trajectory ``[N, 4, 4]`` in frame 0 from steps ``T_{t→t+1}`` ``[N-1, 4, 4]``.
+
+    ``P_0 = I`` and ``P_{t+1} = P_t·inv(T_{t→t+1})``: a pose maps camera coordinates to frame-0's.
+    """
+    s = _f64(steps)
+    poses = [torch.eye(4, dtype=torch.float64)]
+    for step in torch.linalg.inv(s):
+        poses.append(poses[-1] @ step)
+    return torch.stack(poses)
+
+
+# --------------------------------------------------------------------------------------------------
+# The metric
+# --------------------------------------------------------------------------------------------------
+
+POSE_METRIC_NAMES: tuple[str, ...] = ("ate_aligned", "ate_metric", "re")
+
+
+class PoseMetrics(PerImageMetric):
+    """Per-snippet ATE (scale-aligned and metric) and RE, with mean and std over snippets.
+
+    ``update(gt, pred)`` takes snippets ``[B, n, 4, 4]`` already in their first frame
+    (:func:`snippet_poses` / :func:`window_snippet`). ``compute`` returns ``<name>`` (mean) and
+    ``<name>_std`` (population std, as ``np.std`` in SfMLearner) for ``ate_aligned``, ``ate_metric`` (m)
+    and ``re`` (rad). Sums and sums of squares are the states, so DDP reduces them exactly.
+    """
+
+    names = POSE_METRIC_NAMES
+    sum_squares: Tensor
+
+    def __init__(self, keep_per_image: bool = False) -> None:
+        super().__init__(keep_per_image)
+        self.add_state("sum_squares", torch.zeros(len(self.names), dtype=torch.float64), dist_reduce_fx="sum")
+
+    def update(self, gt: ArrayLike, pred: ArrayLike, index: Sequence[int] | Tensor | None = None) -> None:
+        """Add snippets ``gt, pred: [B, n, 4, 4]``; ``index`` = snippet starts (default running count)."""
+        gt64, pred64 = _f64(gt), _f64(pred)
+        if gt64.shape != pred64.shape or gt64.dim() != 4 or gt64.shape[-2:] != (4, 4):
+            raise ValueError(
+                f"expected two [B, n, 4, 4] arrays, got {tuple(gt64.shape)}, {tuple(pred64.shape)}"
+            )
+        rows = []
+        for g, p in zip(gt64, pred64, strict=True):
+            values = torch.tensor(
+                [
+                    compute_ate(g[:, :3, 3], p[:, :3, 3], align_scale=True),
+                    compute_ate(g[:, :3, 3], p[:, :3, 3], align_scale=False),
+                    rotation_error(g[:, :3, :3], p[:, :3, :3]),
+                ],
+                dtype=torch.float64,
+            )
+            self.sum_squares += (values**2).to(self.sum_squares.device)
+            rows.append(values)
+        self.add_images(rows, index)
+
+    def compute(self) -> dict[str, Tensor]:
+        means = self.sums / self.num_images
+        stds = (self.sum_squares / self.num_images - means**2).clamp(min=0).sqrt()
+        out = dict(zip(self.names, means.unbind(), strict=True))
+        out.update({f"{name}_std": std for name, std in zip(self.names, stds.unbind(), strict=True)})
+        return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Trajectory files (readable by evo) and a plot
+# --------------------------------------------------------------------------------------------------
+
+
+def _atomic_write_text(path: str | Path, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def rotation_to_quaternion(rotation: ArrayLike) -> tuple[float, float, float, float]:
+    """Unit quaternion ``(qx, qy, qz, qw)``, ``qw >= 0``, of one ``[3, 3]`` rotation.
+
+    Shepperd's method: solve from the largest of ``w², x², y², z²`` so that the division is well
+    conditioned (the trace formula alone breaks down near 180°).
+    """
+    r = _f64(rotation).tolist()
+    trace = r[0][0] + r[1][1] + r[2][2]
+    if trace >= max(r[0][0], r[1][1], r[2][2]):
+        w = math.sqrt(1.0 + trace) / 2
+        x, y, z = (r[2][1] - r[1][2]) / (4 * w), (r[0][2] - r[2][0]) / (4 * w), (r[1][0] - r[0][1]) / (4 * w)
+    elif r[0][0] >= r[1][1] and r[0][0] >= r[2][2]:
+        x = math.sqrt(1.0 + r[0][0] - r[1][1] - r[2][2]) / 2
+        w, y, z = (r[2][1] - r[1][2]) / (4 * x), (r[0][1] + r[1][0]) / (4 * x), (r[0][2] + r[2][0]) / (4 * x)
+    elif r[1][1] >= r[2][2]:
+        y = math.sqrt(1.0 - r[0][0] + r[1][1] - r[2][2]) / 2
+        w, x, z = (r[0][2] - r[2][0]) / (4 * y), (r[0][1] + r[1][0]) / (4 * y), (r[1][2] + r[2][1]) / (4 * y)
+    else:
+        z = math.sqrt(1.0 - r[0][0] - r[1][1] + r[2][2]) / 2
+        w, x, y = (r[1][0] - r[0][1]) / (4 * z), (r[0][2] + r[2][0]) / (4 * z), (r[1][2] + r[2][1]) / (4 * z)
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    sign = 1.0 if w >= 0 else -1.0
+    return sign * x / norm, sign * y / norm, sign * z / norm, sign * w / norm
+
+
+def write_tum_trajectory(path: str | Path, timestamps: Sequence[float] | ArrayLike, poses: ArrayLike) -> None:
+    """TUM file: one line ``timestamp tx ty tz qx qy qz qw`` per pose ``[N, 4, 4]`` (written atomically)."""
+    p = _f64(poses)
+    stamps = [float(t) for t in (timestamps.tolist() if hasattr(timestamps, "tolist") else timestamps)]
+    if len(stamps) != p.shape[0]:
+        raise ValueError(f"{len(stamps)} timestamps for {p.shape[0]} poses")
+    lines = [
+        " ".join(
+            [
+                f"{stamp:.6f}",
+                *(f"{v:.9g}" for v in (*pose[:3, 3].tolist(), *rotation_to_quaternion(pose[:3, :3]))),
+            ]
+        )
+        for stamp, pose in zip(stamps, p, strict=True)
+    ]
+    _atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def write_kitti_trajectory(path: str | Path, poses: ArrayLike) -> None:
+    """KITTI odometry file: the top 3x4 of each pose ``[N, 4, 4]``, 12 numbers row-major per line."""
+    p = _f64(poses)
+    lines = [" ".join(f"{v:.9e}" for v in pose[:3, :].flatten().tolist()) for pose in p]
+    _atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def _nice_step(span: float, ticks: int = 5) -> float:
+    """A 1/2/5·10^k tick spacing giving about ``ticks`` intervals over ``span``."""
+    raw = max(span, 1e-9) / ticks
+    power = 10 ** math.floor(math.log10(raw))
+    return next(m * power for m in (1, 2, 5, 10) if m * power >= raw)
+
+
+def plot_trajectory_png(
+    path: str | Path, gt_xyz: ArrayLike, pred_xyz: ArrayLike, title: str = "", size: int = 800
+) -> None:
+    """Top-down plot (x to the right, z up) of the GT and predicted positions ``[N, 3]``, equal aspect.
+
+    Drawn with PIL (no plotting dependency): axes with metre ticks, the two polylines, start markers and a
+    legend; written atomically as PNG.
+    """
+    gt, pred = _f64(gt_xyz)[:, [0, 2]], _f64(pred_xyz)[:, [0, 2]]
+    both = torch.cat([gt, pred])
+    lo, hi = both.min(0).values, both.max(0).values
+    span = float((hi - lo).max().clamp(min=1.0))
+    centre = (lo + hi) / 2
+    margin_l, margin_r, margin_t, margin_b = 70, 20, 40, 50
+    plot = size - max(margin_l + margin_r, margin_t + margin_b)
+    scale = plot / span  # the same px/m on both axes: equal aspect
+
+    def to_px(points: Tensor) -> list[tuple[float, float]]:
+        x = margin_l + plot / 2 + (points[:, 0] - centre[0]) * scale
+        y = margin_t + plot / 2 - (points[:, 1] - centre[1]) * scale
+        return list(zip(x.tolist(), y.tolist(), strict=True))
+
+    image = Image.new("RGB", (size, size), "white")
+    draw = ImageDraw.Draw(image)
+    x0, y0, x1, y1 = margin_l, margin_t, margin_l + plot, margin_t + plot
+    draw.rectangle((x0, y0, x1, y1), outline="black")
+    step = _nice_step(span)
+    for axis in (0, 1):
+        first = math.ceil((float(centre[axis]) - span / 2) / step) * step
+        value = first
+        while value <= float(centre[axis]) + span / 2 + 1e-9:
+            offset = (value - float(centre[axis])) * scale
+            label = f"{value:g}"
+            if axis == 0:
+                px = margin_l + plot / 2 + offset
+                draw.line((px, y1, px, y1 + 5), fill="black")
+                draw.text((px - 3 * len(label), y1 + 8), label, fill="black")
+            else:
+                py = margin_t + plot / 2 - offset
+                draw.line((x0 - 5, py, x0, py), fill="black")
+                draw.text((x0 - 10 - 6 * len(label), py - 5), label, fill="black")
+            value += step
+    draw.text((x0 + plot / 2 - 20, y1 + 28), "x [m]", fill="black")
+    draw.text((8, y0 + plot / 2), "z [m]", fill="black")
+    if title:
+        draw.text((x0, 12), title, fill="black")
+    for points, colour in ((gt, (0, 0, 0)), (pred, (220, 30, 30))):
+        pixels = to_px(points)
+        draw.line(pixels, fill=colour, width=2)
+        sx, sy = pixels[0]
+        draw.ellipse((sx - 4, sy - 4, sx + 4, sy + 4), outline=colour)
+    legend_x, legend_y = x1 - 150, y0 + 10
+    for row, (label, colour) in enumerate((("ground truth", (0, 0, 0)), ("prediction", (220, 30, 30)))):
+        y = legend_y + 16 * row
+        draw.line((legend_x, y + 6, legend_x + 25, y + 6), fill=colour, width=2)
+        draw.text((legend_x + 32, y), label, fill="black")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        image.save(tmp, format="PNG")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
