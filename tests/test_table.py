@@ -1,0 +1,197 @@
+"""undemon-table: hand-made sweeps (3 models x 2 seeds) against hand-computed means and stds."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from undemon.cli.table import DEPTH_METRICS, HIGHER_IS_BETTER, main, write_atomic
+from undemon.eval.depth import METRIC_NAMES
+
+KEYS = [k for k, _ in DEPTH_METRICS]
+BASE = dict(zip(KEYS, [0.30, 3.0, 7.0, 0.40, 0.60, 0.70, 0.75], strict=True))
+
+
+def _metrics(delta: float) -> dict[str, float]:
+    """BASE made worse by ``delta``: errors + delta, accuracies (δ) - delta."""
+    return {k: round(v - delta if k in HIGHER_IS_BETTER else v + delta, 6) for k, v in BASE.items()}
+
+
+def _write_run(
+    job: Path,
+    model: str | None,
+    seed: int | None,
+    test: dict[str, Any],
+    baseline: dict[str, Any] | None = None,
+) -> Path:
+    job.mkdir(parents=True)
+    data: dict[str, Any] = {"test": test, "baseline": baseline or BASE}
+    if model is not None:
+        data["model"] = model
+    if seed is not None:
+        data["seed"] = seed
+    path = job / "metrics.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+@pytest.fixture
+def sweep(tmp_path: Path) -> Path:
+    """A multirun folder: jobs 0..5 = (d, 0), (d, 1), (d_dis, 0), (d_dis, 1), (d_dis_p, 0), (d_dis_p, 1).
+
+    Seed 1 is 0.02 worse than seed 0 in every metric, so each mean is seed 0 worsened by 0.01 and each
+    std is sqrt(2 * 0.01^2 / (2 - 1)) = 0.0141421. Seed 0 of d is 0.10 better than BASE, d_dis 0.12,
+    d_dis_p 0.14 (the best in every column).
+    """
+    root = tmp_path / "multirun"
+    for job, (model, model_offset) in enumerate([("d", -0.10), ("d_dis", -0.12), ("d_dis_p", -0.14)]):
+        for seed in (0, 1):
+            _write_run(root / str(2 * job + seed), model, seed, _metrics(model_offset + 0.02 * seed))
+    return root
+
+
+def _md_rows(text: str) -> dict[str, list[str]]:
+    rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in text.splitlines()]
+    return {r[0]: r[1:] for r in rows[2:]}
+
+
+def test_metric_order_matches_the_evaluation_module() -> None:
+    assert KEYS == list(METRIC_NAMES)
+
+
+def test_three_models_two_seeds(sweep: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([str(sweep)]) == 0
+    stdout = capsys.readouterr().out
+    md = (sweep / "ablation_table.md").read_text()
+    assert stdout == md
+    header = [c.strip() for c in md.splitlines()[0].strip("|").split("|")]
+    assert header == [
+        "Method",
+        "Supervision",
+        "Runs",
+        "Abs Rel",
+        "Sq Rel",
+        "RMSE",
+        "RMSE log",
+        "δ<1.25",
+        "δ<1.25²",
+        "δ<1.25³",
+    ]
+    rows = _md_rows(md)
+    assert list(rows) == ["Train set mean", "Ours D", "Ours D+DIS", "UnDEMoN 2.0"]
+    assert rows["Train set mean"][:4] == ["D", "6", "0.3000 ± 0.0000", "3.0000 ± 0.0000"]
+    # d: abs_rel 0.20 and 0.22 -> 0.2100 ± 0.0141.
+    assert rows["Ours D"][:3] == ["MS", "2", "0.2100 ± 0.0141"]
+    # d_dis_p has the lowest errors and the highest accuracies, so all of its cells are bold.
+    assert rows["UnDEMoN 2.0"][2:] == [f"**{v:.4f} ± 0.0141**" for v in _metrics(-0.14 + 0.01).values()]
+    assert not any("**" in c for c in rows["Ours D+DIS"] + rows["Train set mean"])
+
+    with (sweep / "ablation_table.csv").open() as f:
+        table = {r["method"]: r for r in csv.DictReader(f)}
+    d_dis = table["Ours D+DIS"]
+    assert (d_dis["model"], d_dis["n_runs"], d_dis["seeds"]) == ("d_dis", "2", "0;1")
+    assert float(d_dis["rmse_mean"]) == pytest.approx(7.0 - 0.12 + 0.01)
+    assert float(d_dis["rmse_std"]) == pytest.approx(0.0141421356, abs=1e-9)
+    assert float(table["Train set mean"]["a1_std"]) == 0.0
+
+
+def test_single_seed_reads_na_and_out_and_format_options(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    root = tmp_path / "runs"
+    _write_run(root / "a", "d", 3, _metrics(0.0))
+    out = tmp_path / "elsewhere"
+    assert main([str(root), "--out", str(out), "--format", "csv"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["ablation_table.csv"]
+    assert not (root / "ablation_table.csv").exists()
+    row = next(r for r in csv.DictReader(capsys.readouterr().out.splitlines()) if r["model"] == "d")
+    assert row["abs_rel_mean"] == "0.3" and row["abs_rel_std"] == "" and row["seeds"] == "3"
+
+    assert main([str(root), "--format", "md"]) == 0
+    md = (root / "ablation_table.md").read_text()
+    assert _md_rows(md)["Ours D"][2] == "0.3000 ± n/a"
+    assert "**" not in md  # a single model has nothing to be best against
+
+
+def test_model_and_seed_fall_back_to_the_hydra_records(tmp_path: Path) -> None:
+    root = tmp_path / "multirun"
+    # Model from hydra.yaml's runtime choices, seed from config.yaml.
+    _write_run(root / "0", None, None, _metrics(0.0))
+    (root / "0/.hydra").mkdir()
+    (root / "0/.hydra/hydra.yaml").write_text("hydra:\n  runtime:\n    choices:\n      model: d_dis\n")
+    (root / "0/.hydra/config.yaml").write_text("seed: 4\nmodel:\n  name: d_dis\n")
+    # Model and seed from the command-line overrides.
+    _write_run(root / "1", None, None, _metrics(0.02))
+    (root / "1/.hydra").mkdir()
+    (root / "1/.hydra/overrides.yaml").write_text("- model=d_dis\n- +seed=5\n")
+    assert main([str(root)]) == 0
+    with (root / "ablation_table.csv").open() as f:
+        row = next(r for r in csv.DictReader(f) if r["model"] == "d_dis")
+    assert (row["n_runs"], row["seeds"]) == ("2", "4;5")
+    assert float(row["abs_rel_mean"]) == pytest.approx(0.31)
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ("{not json", "not a readable JSON file"),
+        ("[1, 2]", "expected a JSON object"),
+        (json.dumps({"model": "d", "seed": 0, "baseline": BASE}), "'test'"),
+        (
+            json.dumps({"model": "d", "seed": 0, "test": {**BASE, "rmse": None}, "baseline": BASE}),
+            "'test.rmse'",
+        ),
+        (json.dumps({"model": "d", "seed": 0, "test": {**BASE, "a1": True}, "baseline": BASE}), "'test.a1'"),
+        (
+            json.dumps({"model": "d", "seed": 0, "test": BASE, "baseline": {**BASE, "a3": float("nan")}}),
+            "'baseline.a3'",
+        ),
+        (json.dumps({"model": "e", "seed": 0, "test": BASE, "baseline": BASE}), "model variant 'e'"),
+        (json.dumps({"model": "d", "test": BASE, "baseline": BASE}), "'seed' must be an integer"),
+    ],
+)
+def test_bad_metrics_json_is_an_error_naming_the_file(
+    sweep: Path, content: str, message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = sweep / "9" / "metrics.json"
+    bad.parent.mkdir()
+    bad.write_text(content)
+    assert main([str(sweep)]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}: " in err and message in err
+    assert not (sweep / "ablation_table.md").exists()
+
+
+def test_duplicate_model_and_seed_is_an_error(sweep: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _write_run(sweep / "extra", "d", 1, _metrics(0.0))
+    assert main([str(sweep)]) == 2
+    err = capsys.readouterr().err
+    assert str(sweep / "extra" / "metrics.json") in err and str(sweep / "1" / "metrics.json") in err
+
+
+def test_empty_or_missing_folder_is_an_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([str(tmp_path)]) == 2
+    assert f"{tmp_path}: no metrics.json found" in capsys.readouterr().err
+    assert main([str(tmp_path / "nope")]) == 2
+    assert "not a directory" in capsys.readouterr().err
+
+
+def test_write_atomic_keeps_the_old_file_when_the_rename_fails(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    target = tmp_path / "table.md"
+    write_atomic(target, "old")
+
+    def fail(src: str, dst: str) -> None:
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", fail)
+    with pytest.raises(OSError, match="disk full"):
+        write_atomic(target, "new")
+    assert target.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["table.md"]  # the temp file is gone

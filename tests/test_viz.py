@@ -1,0 +1,112 @@
+"""undemon.viz: colour maps, error maps, grids and PNG writing, checked against hand-computed values."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from undemon.viz import _ANCHORS, CMAPS, colorize, error_map, make_grid, save_png, to_uint8
+
+
+@pytest.mark.parametrize("cmap", CMAPS)
+def test_colorize_ends_and_midpoint_follow_the_anchor_table(cmap: str) -> None:
+    anchors = torch.tensor(_ANCHORS[cmap])
+    k = len(anchors) - 1
+    # vmin, vmax, and half-way between the first two anchors.
+    x = torch.tensor([[0.0, 1.0, 0.5 / k]])
+    rgb = colorize(x, vmin=0.0, vmax=1.0, cmap=cmap)
+    assert rgb.shape == (3, 1, 3)
+    torch.testing.assert_close(rgb[:, 0, 0], anchors[0])
+    torch.testing.assert_close(rgb[:, 0, 1], anchors[-1])
+    torch.testing.assert_close(rgb[:, 0, 2], (anchors[0] + anchors[1]) / 2)
+
+
+def test_magma_gets_brighter_with_the_value() -> None:
+    # Dark = small, bright = large is what makes a disparity image readable.
+    rgb = colorize(torch.linspace(0, 1, 50)[None], vmin=0.0, vmax=1.0)
+    brightness = rgb.sum(0)[0]
+    assert torch.all(brightness[1:] >= brightness[:-1])
+
+
+def test_colorize_default_range_is_min_to_95th_percentile_per_sample() -> None:
+    # 100 values 0..99 plus an outlier; sample 2 is sample 1 scaled by 10.
+    base = torch.cat([torch.arange(100.0), torch.tensor([1e6])]).reshape(1, 1, 1, 101)
+    rgb = colorize(torch.cat([base, 10 * base]))
+    assert rgb.shape == (2, 3, 1, 101)
+    # Each sample is normalised on its own, so a scaled copy looks identical.
+    torch.testing.assert_close(rgb[0], rgb[1])
+    top = torch.tensor(_ANCHORS["magma"][-1])
+    vmax = torch.quantile(base.flatten(), 0.95)
+    # Values below the 95th percentile are not crushed to black by the outlier, values above clip.
+    assert vmax < 100
+    torch.testing.assert_close(rgb[0, :, 0, -1], top)
+    assert rgb[0, :, 0, 50].sum() > 0.5
+
+
+def test_colorize_per_sample_tensor_bounds_and_constant_image() -> None:
+    x = torch.full((2, 1, 2, 2), 3.0)
+    rgb = colorize(x, vmin=torch.tensor([0.0, 3.0]), vmax=torch.tensor([3.0, 3.0]))
+    torch.testing.assert_close(rgb[0], torch.tensor(_ANCHORS["magma"][-1])[:, None, None].expand(3, 2, 2))
+    # A zero range does not divide by zero: the image maps to the first colour.
+    torch.testing.assert_close(rgb[1], torch.tensor(_ANCHORS["magma"][0])[:, None, None].expand(3, 2, 2))
+    assert torch.isfinite(colorize(torch.zeros(4, 4))).all()
+
+
+def test_colorize_rejects_bad_input() -> None:
+    with pytest.raises(ValueError, match="unknown colour map"):
+        colorize(torch.zeros(2, 2), cmap="jet")
+    with pytest.raises(ValueError, match="B,1,H,W"):
+        colorize(torch.zeros(1, 3, 2, 2))
+    with pytest.raises(ValueError, match="percentile"):
+        colorize(torch.zeros(2, 2), percentile=101)
+
+
+def test_error_map_is_mean_absolute_difference_over_channels() -> None:
+    a = torch.zeros(1, 3, 1, 2)
+    b = torch.tensor([0.3, -0.6, 0.9]).reshape(1, 3, 1, 1).expand(1, 3, 1, 2)
+    torch.testing.assert_close(error_map(a, b), torch.full((1, 1, 1, 2), 0.6))
+    with pytest.raises(ValueError):
+        error_map(a, torch.zeros(1, 3, 2, 2))
+
+
+def test_make_grid_places_rows_and_columns() -> None:
+    h, w, p = 2, 3, 1
+    rows = [
+        torch.full((4, 3, h, w), 0.1 * r) + 0.01 * torch.arange(4.0).reshape(4, 1, 1, 1) for r in range(2)
+    ]
+    grid = make_grid(rows, max_images=3, padding=p, pad_value=1.0)
+    assert grid.shape == (3, 2 * h + 3 * p, 3 * w + 4 * p)
+    for r in range(2):
+        for c in range(3):
+            top, left = p + r * (h + p), p + c * (w + p)
+            tile = grid[:, top : top + h, left : left + w]
+            torch.testing.assert_close(tile, torch.full_like(tile, 0.1 * r + 0.01 * c))
+    # The border and the gaps are padding.
+    assert torch.all(grid[:, 0] == 1.0) and torch.all(grid[:, :, p + w] == 1.0)
+
+
+def test_make_grid_rejects_mismatched_rows() -> None:
+    with pytest.raises(ValueError, match="row 1"):
+        make_grid([torch.zeros(2, 3, 4, 4), torch.zeros(2, 3, 4, 5)])
+    with pytest.raises(ValueError, match="row 0"):
+        make_grid([torch.zeros(2, 1, 4, 4)])
+    with pytest.raises(ValueError):
+        make_grid([])
+
+
+def test_save_png_round_trips_and_leaves_no_temp_file(tmp_path: Path) -> None:
+    rgb = torch.rand(3, 5, 7)
+    path = tmp_path / "sub" / "img.png"
+    save_png(path, rgb)
+    loaded = np.asarray(Image.open(path))
+    assert loaded.shape == (5, 7, 3) and loaded.dtype == np.uint8
+    np.testing.assert_array_equal(loaded, to_uint8(rgb))
+    np.testing.assert_array_equal(to_uint8(rgb)[0, 0], (rgb[:, 0, 0] * 255).round().to(torch.uint8).numpy())
+    assert [p.name for p in path.parent.iterdir()] == ["img.png"]
+    # uint8 input is written as is.
+    save_png(path, torch.full((3, 2, 2), 7, dtype=torch.uint8))
+    assert np.asarray(Image.open(path)).max() == 7
