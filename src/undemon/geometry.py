@@ -20,6 +20,7 @@ from kornia.geometry.conversions import axis_angle_to_rotation_matrix, rotation_
 from torch import Tensor
 
 __all__ = [
+    "PaddingMode",
     "depth_to_disp",
     "disp_to_depth",
     "image_pyramid",
@@ -32,6 +33,7 @@ __all__ = [
 ]
 
 PaddingMode = Literal["zeros", "border"]
+"""Out-of-image behaviour of `warp_horizontal` (the ``grid_sample`` padding modes it maps to)."""
 
 
 def warp_horizontal(img: Tensor, disp: Tensor, padding_mode: PaddingMode = "zeros") -> Tensor:

@@ -63,7 +63,8 @@ def ssim(x: Tensor, y: Tensor, padding: Literal["valid", "reflect"] = "valid") -
             reflection padding, map ``B,C,H,W``.
 
     Returns:
-        SSIM map, 1 where the windows are identical.
+        SSIM map, 1 where the windows are identical. In float32, ``E[x²] - μ²`` keeps ~1e-7 of
+        rounding next to ``C2``, so near-constant windows are accurate to ~1e-4 only (as in monodepth).
     """
     x = _pad(x, padding)
     y = _pad(y, padding)
