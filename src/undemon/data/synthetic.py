@@ -33,7 +33,7 @@ Presets (native size H x W, supersampling ss x ss, LiDAR azimuth step / field of
 =============  ===========  ==  ===================================  ==========  =====  ============
 preset         H x W        ss  raw drives (frames)                  stereo      odom   LiDAR
 =============  ===========  ==  ===================================  ==========  =====  ============
-tiny           64 x 208     2   2 train/val (6, 6) + 1 test (5)       4 pairs     09:6   0.4° / 180°
+tiny           64 x 208     1   2 train/val (6, 6) + 1 test (5)       4 pairs     09:6   0.4° / 180°
 default        160 x 512    1   4 train/val (4 x 90) + 1 test (60)   20 pairs    00:60  0.2° / 360°
                                                                                  09:60
 bench_eigen    160 x 512    1   2 train/val (2 x 8) + 7 test (697)   4 pairs     09:6   0.2° / 360°
@@ -106,7 +106,7 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    "tiny": Preset(64, 208, 2, (6, 6), (5,), 3, 4, ((9, 6),), 0.4, 180.0, 1),
+    "tiny": Preset(64, 208, 1, (6, 6), (5,), 3, 4, ((9, 6),), 0.4, 180.0, 1),
     "default": Preset(160, 512, 1, (90, 90, 90, 90), (60,), 10, 20, ((0, 60), (9, 60)), 0.2, 360.0, 2),
     "bench_eigen": Preset(
         160, 512, 1, (8, 8), (100, 100, 100, 100, 100, 100, 97), 3, 4, ((9, 6),), 0.2, 360.0, 2

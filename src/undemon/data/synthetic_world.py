@@ -379,14 +379,25 @@ def cast(
 # --------------------------------------------------------------------------------------------------
 
 
-def _hash(ix: np.ndarray, iy: np.ndarray, key: np.ndarray | int) -> np.ndarray:
-    """Integer lattice hash to [0, 1): float32 of the broadcast shape of the inputs."""
-    h = ix.astype(np.uint32) * np.uint32(0x27D4EB2D) ^ iy.astype(np.uint32) * np.uint32(0x165667B1)
-    h = h ^ np.asarray(key, dtype=np.uint32)
+_HX, _HY = np.uint32(0x27D4EB2D), np.uint32(0x165667B1)
+
+
+def _mix(h: np.ndarray) -> np.ndarray:
+    """Avalanche a uint32 array (murmur-style finaliser) and map it to float32 in [0, 1)."""
     h = (h ^ (h >> np.uint32(15))) * np.uint32(0x2C1B3C6D)
     h = (h ^ (h >> np.uint32(12))) * np.uint32(0x297A2D39)
-    h = h ^ (h >> np.uint32(15))
+    h ^= h >> np.uint32(15)
     return (h >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
+
+
+def _lattice(v: np.ndarray) -> np.ndarray:
+    """Integer lattice coordinate (float array holding integers) as uint32, wrapping negatives."""
+    return v.astype(np.int32).view(np.uint32)
+
+
+def _hash(ix: np.ndarray, iy: np.ndarray, key: np.ndarray | int) -> np.ndarray:
+    """Hash of integer lattice points (float arrays holding integers) to [0, 1): float32."""
+    return _mix(_lattice(ix) * _HX ^ _lattice(iy) * _HY ^ np.asarray(key, dtype=np.uint32))
 
 
 def _fade(footprint: np.ndarray, size: float | np.ndarray) -> np.ndarray:
@@ -413,16 +424,20 @@ def noise(
         weight = _fade(footprint, lam)
         norm += amp
         if weight.any():
-            xs, ys = x / np.float32(lam), y / np.float32(lam)
+            xs, ys = x * np.float32(1 / lam), y * np.float32(1 / lam)
             x0, y0 = np.floor(xs), np.floor(ys)
             fx, fy = xs - x0, ys - y0
-            fx, fy = fx * fx * (3 - 2 * fx), fy * fy * (3 - 2 * fy)
-            ix, iy = x0.astype(np.int64), y0.astype(np.int64)
-            kk = np.asarray(key, dtype=np.uint32) + np.uint32(7919 * k)
-            a, b = _hash(ix, iy, kk), _hash(ix + 1, iy, kk)
-            c, d = _hash(ix, iy + 1, kk), _hash(ix + 1, iy + 1, kk)
-            top, bottom = a + (b - a) * fx, c + (d - c) * fx
-            total += np.float32(2 * amp) * weight * (top + (bottom - top) * fy - np.float32(0.5))
+            fx *= fx * (3 - 2 * fx)  # smoothstep: C1-continuous across cells
+            fy *= fy * (3 - 2 * fy)
+            # Hashes of the 4 cell corners; (i + 1)·H = i·H + H in uint32 arithmetic.
+            key_k = np.asarray(key, dtype=np.uint32) + np.uint32(7919 * k)
+            hx0 = _lattice(x0) * _HX
+            hx1 = hx0 + _HX
+            hy = _lattice(y0) * _HY
+            hy0, hy1 = hy ^ key_k, (hy + _HY) ^ key_k
+            a, b, c, d = _mix(hx0 ^ hy0), _mix(hx1 ^ hy0), _mix(hx0 ^ hy1), _mix(hx1 ^ hy1)
+            top = a + (b - a) * fx
+            total += np.float32(2 * amp) * weight * (top + (c + (d - c) * fx - top) * fy - np.float32(0.5))
         amp *= gain
     return total / np.float32(norm)
 
@@ -446,26 +461,37 @@ def pulses(
     return np.clip((integral(x + half) - integral(x - half)) / footprint, 0.0, 1.0)
 
 
-def _ground_albedo(world: World, p: np.ndarray, fp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Albedo (M,3) and LiDAR reflectivity (M,) of ground points p (M,3): asphalt with lane markings,
-    paved sidewalk, grass beyond."""
+def _road_coordinates(road: Road, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lateral offset from the centre line (m, positive right) and along-road coordinate of ground
+    points p (M,3): two (M,) float32 arrays."""
+    x, z = p[:, 0], p[:, 2]
+    lateral = (x - road.x(z)) / np.sqrt(1.0 + road.slope(z) ** 2)
+    # The road is nearly straight: z stands in for the arc length.
+    return lateral.astype(np.float32), z.astype(np.float32)
+
+
+def _markings(road: Road, lateral: np.ndarray, along: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """Coverage in [0, 1] of the white paint: dashed centre line and solid edge lines: (M,)."""
+    half = road.half_width
+    return np.maximum.reduce(
+        [
+            band(lateral, -0.07, 0.07, fp) * pulses(along, 6.0, 3.0, fp),
+            band(lateral, half - 0.35, half - 0.2, fp),
+            band(lateral, -half + 0.2, -half + 0.35, fp),
+        ]
+    )
+
+
+def _ground_albedo(world: World, p: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """Albedo (M,3) of ground points p (M,3): asphalt with lane markings, paved sidewalk, grass beyond."""
     road = world.road
     x, z = p[:, 0], p[:, 2]
-    slope = road.slope(z)
-    lateral = ((x - road.x(z)) / np.sqrt(1.0 + slope**2)).astype(np.float32)
-    along = z.astype(np.float32)  # the road is nearly straight: z stands in for the arc length
+    lateral, along = _road_coordinates(road, p)
     key = world.key
     grain = noise(x, z, key, 2.0, 6, fp)
     patches = noise(x, z, key + 1, 12.0, 2, fp)
     asphalt = (0.22 + 0.07 * grain + 0.04 * patches)[:, None] * np.array([1.0, 1.0, 1.02], np.float32)
-    half = road.half_width
-    marking = np.maximum.reduce(
-        [
-            band(lateral, -0.07, 0.07, fp) * pulses(along, 6.0, 3.0, fp),  # dashed centre line
-            band(lateral, half - 0.35, half - 0.2, fp),  # solid edge lines
-            band(lateral, -half + 0.2, -half + 0.35, fp),
-        ]
-    )
+    marking = _markings(road, lateral, along, fp)
     asphalt = asphalt + marking[:, None] * (np.float32(0.8) - asphalt)
     tiles = 1.0 - 0.35 * np.maximum(pulses(lateral, 0.4, 0.03, fp), pulses(along, 0.4, 0.03, fp))
     paving = ((0.45 + 0.08 * noise(x, z, key + 2, 1.0, 5, fp)) * tiles)[:, None] * np.array(
@@ -474,11 +500,11 @@ def _ground_albedo(world: World, p: np.ndarray, fp: np.ndarray) -> tuple[np.ndar
     grass = (0.5 + 0.5 * noise(x, z, key + 3, 3.0, 7, fp, gain=0.7))[:, None] * np.array(
         [0.16, 0.26, 0.08], np.float32
     ) + 0.04
-    off_road = np.abs(lateral) - half
+    off_road = np.abs(lateral) - road.half_width
     w_pave = band(off_road, 0.0, road.sidewalk, fp)[:, None]
     w_grass = band(off_road, road.sidewalk, np.inf, fp)[:, None]
     albedo = (1 - w_pave - w_grass) * asphalt + w_pave * paving + w_grass * grass
-    return albedo.astype(np.float32), (0.1 + 0.8 * marking).astype(np.float32)
+    return albedo.astype(np.float32)
 
 
 def _box_albedo(
@@ -503,9 +529,7 @@ def _box_albedo(
         row = np.floor(tt / 0.08)
         shifted = ss + 0.125 * (row % 2)
         mortar = np.maximum(pulses(tt, 0.08, 0.012, f), pulses(shifted, 0.25, 0.012, f))
-        per_brick = (_hash(np.floor(shifted / 0.25).astype(np.int64), row.astype(np.int64), k) - 0.5) * _fade(
-            f, 0.08
-        )
+        per_brick = (_hash(np.floor(shifted / 0.25), row, k) - 0.5) * _fade(f, 0.08)
         bricks = 1.0 + 0.3 * per_brick - 0.35 * mortar
         plaster = 1.0 + 0.25 * noise(ss, tt, k, 1.5, 6, f)
         wall = np.where(brick, bricks, plaster) * (1.0 + 0.2 * noise(ss, tt, k + 5, 6.0, 2, f))
@@ -516,9 +540,7 @@ def _box_albedo(
             tt - 0.9 - 0.2 * dy, dy, 0.55 * dy, f
         )
         window = window * (tt > 0.9) * (tt < boxes.half[idx[sel], 1] * 2 - 0.6)
-        glass = 0.08 + 0.25 * _hash(cell_x.astype(np.int64), cell_y.astype(np.int64), k + 11) * _fade(
-            f, 0.5 * dx
-        )
+        glass = 0.08 + 0.25 * _hash(cell_x, cell_y, k + 11) * _fade(f, 0.5 * dx)
         frame = (
             0.85 * window
             - 0.85
@@ -567,7 +589,7 @@ def _sky(world: World, dirs: np.ndarray) -> np.ndarray:
 def shade(
     world: World, hits: Hits, origin: np.ndarray, world_dirs: np.ndarray, pixel_angle: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Linear radiance (R,C,3) and LiDAR reflectance (R,C) of cast rays.
+    """Linear radiance (R,C,3) of cast rays.
 
     ``world_dirs`` (R,C,3) are the rays' world directions (scaled so that ``t`` multiplies them) and
     ``pixel_angle`` the angular size of one ray (rad), used for the footprint that band-limits textures.
@@ -577,7 +599,6 @@ def shade(
     obj = hits.obj.reshape(-1)
     dirs = world_dirs.reshape(-1, 3)
     radiance = np.empty((t.size, 3), dtype=np.float32)
-    reflect = np.zeros(t.size, dtype=np.float32)
     sky = obj == KIND_SKY
     radiance[sky] = _sky(world, dirs[sky])
 
@@ -601,20 +622,30 @@ def shade(
     fp = (dist * pixel_angle / np.sqrt(cos_in)).astype(np.float32)
 
     p = origin + dist[:, None] * unit
-    g_albedo, g_reflect = _ground_albedo(world, p[is_ground], fp[is_ground])
-    albedo[is_ground] = g_albedo
+    albedo[is_ground] = _ground_albedo(world, p[is_ground], fp[is_ground])
     albedo[~is_ground] = _box_albedo(
         world, box_idx, face, hits.local.reshape(-1, 3)[surf][~is_ground], fp[~is_ground]
     )
-    lum = albedo @ np.array([0.3, 0.59, 0.11], np.float32)
-    r_surf = 0.15 + 0.6 * lum
-    r_surf[is_ground] = g_reflect
-    reflect[surf] = np.clip(r_surf * (0.5 + 0.5 * cos_in), 0.0, 1.0)
     light = 0.45 + 0.75 * np.maximum(normal @ world.sun.astype(np.float32), 0.0)
     lit = albedo * light[:, None]
     haze = np.exp(-dist / HAZE_DISTANCE).astype(np.float32)[:, None]
     radiance[surf] = haze * lit + (1 - haze) * world.sky_horizon.astype(np.float32)
-    return radiance.reshape(*shape, 3), reflect.reshape(shape)
+    return radiance.reshape(*shape, 3)
+
+
+def lidar_reflectance(world: World, obj: np.ndarray, points: np.ndarray, range_: np.ndarray) -> np.ndarray:
+    """Reflectance in [0, 1] of LiDAR returns: (M,) for hit objects obj (M,) at world points (M,3) and
+    ranges (M,). Material based (no texture detail): asphalt is dark, lane paint bright, box surfaces
+    follow the luminance of their base colour."""
+    reflect = np.empty(obj.shape, dtype=np.float32)
+    ground = obj == 0
+    lateral, along = _road_coordinates(world.road, points[ground])
+    # A beam footprint of ~3 mrad blurs the paint edges.
+    marking = _markings(world.road, lateral, along, (3e-3 * range_[ground]).astype(np.float32))
+    reflect[ground] = 0.08 + 0.75 * marking
+    color = world.boxes.color[obj[~ground] - 1]
+    reflect[~ground] = 0.15 + 0.6 * (color @ np.array([0.3, 0.59, 0.11], np.float32))
+    return np.clip(reflect, 0.0, 1.0)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -650,7 +681,7 @@ def render_pinhole(
     dirs[..., 2] = 1.0
     rot, origin = pose[:3, :3], pose[:3, 3]
     hits = cast(world, origin, rot, dirs, col_u, row_v)
-    radiance, _ = shade(world, hits, origin, dirs @ rot.T.astype(np.float32), 1.0 / (fx * ss))
+    radiance = shade(world, hits, origin, dirs @ rot.T.astype(np.float32), 1.0 / (fx * ss))
     radiance = radiance.reshape(height, ss, width, ss, 3).mean(axis=(1, 3))
 
     def blocks(a: np.ndarray) -> np.ndarray:
@@ -701,10 +732,11 @@ def scan_lidar(
         keep = hits.t < max_range
         if not keep.any():
             continue
-        sub = Hits(hits.t[keep][None], hits.obj[keep][None], hits.face[keep][None], hits.local[keep][None])
-        _, reflect = shade(world, sub, origin, (dirs[keep] @ rot.T.astype(np.float32))[None], 3e-3)
-        xyz = hits.t[keep][:, None] * (dirs[keep] @ velo_from_sector.T.astype(np.float32))
-        points.append(np.concatenate([xyz, reflect[0][:, None]], axis=1))
+        rng_ = hits.t[keep]
+        world_points = origin + rng_[:, None] * (dirs[keep] @ rot.T.astype(np.float32))
+        reflect = lidar_reflectance(world, hits.obj[keep], world_points, rng_)
+        xyz = rng_[:, None] * (dirs[keep] @ velo_from_sector.T.astype(np.float32))
+        points.append(np.concatenate([xyz, reflect[:, None]], axis=1))
     if not points:
         return np.zeros((0, 4), dtype=np.float32)
     return np.concatenate(points).astype(np.float32)
