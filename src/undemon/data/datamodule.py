@@ -1,0 +1,391 @@
+"""``KittiDataModule``: KITTI raw (Eigen), KITTI 2015, odometry or a stereo folder, chosen by config.
+
+Roots and splits
+----------------
+* Without ``synthetic``, ``root`` is the dataset root of the mode: the KITTI raw root (holding
+  ``<date>/``), the KITTI 2015 root (holding ``training/``), the odometry root (holding ``sequences/``
+  and ``poses/``) or the stereo folder (see :mod:`undemon.data.stereo_folder`).
+* With ``synthetic: {preset, seed}``, ``root`` is the synthetic world's root; :meth:`prepare_data`
+  generates it when missing (the generator caches a complete world) and the mode reads
+  ``root/raw``, ``root/stereo_2015`` or ``root/odometry``.
+* Split paths: absolute, ``pkg://<name>`` for a list shipped in ``undemon/data/splits`` (e.g.
+  ``pkg://eigen/test_files.txt``), or relative to the mode's dataset root. ``None`` takes the mode's
+  default (:func:`default_splits`).
+
+Batches
+-------
+Loaders yield the sample dict of :class:`undemon.data.kitti.KittiStereoDataset` collated by
+:func:`undemon.data.kitti.collate`; :meth:`KittiDataModule.on_after_batch_transfer` then runs the
+:class:`~undemon.data.augment.Augmenter` on the device, for training batches only. ``batch_size`` is per
+device: under DDP every process loads ``batch_size`` samples (Lightning shards the data with a
+``DistributedSampler``), so the effective batch is ``batch_size · devices · nodes``.
+
+Reproducibility: the datasets draw no random numbers (augmentation happens after the transfer), the
+shuffle order and worker seeds come from a ``torch.Generator`` seeded with ``torch.initial_seed()``
+(set by ``seed_everything``), and the augmenter has its own generator seeded with
+``torch.initial_seed() + global_rank``. With ``seed_everything(seed, workers=True)`` Lightning also
+seeds every worker's ``random``/``numpy``/``torch``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as pl
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from undemon.data.augment import AugmentConfig, Augmenter
+from undemon.data.kitti import (
+    IMAGE_EXTS,
+    SHIPPED_SPLITS_DIR,
+    KittiOdometryDataset,
+    KittiRawDataset,
+    KittiStereo2015Dataset,
+    KittiStereoDataset,
+    collate,
+)
+from undemon.data.stereo_folder import StereoFolderDataset
+from undemon.errors import ConfigError
+
+MODES = ("raw", "stereo2015", "odometry", "stereo_folder")
+GT_SOURCES = ("velodyne", "dense", "none")
+#: Size multiple the networks need (five stride-2 encoder stages).
+SIZE_MULTIPLE = 32
+#: Sub-folder of the synthetic world read by each mode.
+SYNTHETIC_SUBDIRS = {"raw": "raw", "stereo2015": "stereo_2015", "odometry": "odometry"}
+PKG_PREFIX = "pkg://"
+
+
+@dataclass
+class SyntheticConfig:
+    """Generate the synthetic world at ``root`` when missing (``undemon.data.synthetic.generate``)."""
+
+    preset: str = "default"
+    seed: int = 0
+
+
+@dataclass
+class DataConfig:
+    """Configuration of :class:`KittiDataModule` (``data`` group of the Hydra config).
+
+    Attributes:
+        root: dataset root (see the module docstring; the synthetic world's root with ``synthetic``).
+        mode: ``raw`` | ``stereo2015`` | ``odometry`` | ``stereo_folder``.
+        train_split, val_split, test_split: split lists (``None`` = :func:`default_splits`; a ``None``
+            default val/test split means no such loader).
+        height, width: network resolution, multiples of 32.
+        num_frames: temporal snippet length for training/validation (1 = stereo only, 2 = ``t, t+1``,
+            3 = ``t-1, t, t+1``; odometry also takes larger odd lengths).
+        test_num_frames: snippet length of the test loader; ``None`` = 1 for depth (raw, stereo2015,
+            stereo_folder) and ``num_frames`` for odometry (pose evaluation).
+        image_ext: ``png`` | ``jpg`` | ``auto`` (whichever exists, PNG first).
+        gt_source: raw-mode val/test depth GT: ``velodyne`` (protocol LiDAR GT), ``dense``
+            (``proj_depth/groundtruth``) or ``none``.
+        batch_size: samples per device and step (all loaders).
+        num_workers, pin_memory: DataLoader settings (pinning only when CUDA is available).
+        check_files: resolve every image of every split at setup, so a missing file fails at once.
+        augment: :class:`~undemon.data.augment.AugmentConfig` for training batches.
+        synthetic: :class:`SyntheticConfig`, or ``None`` for real data.
+    """
+
+    root: str = "data/synthetic"
+    mode: str = "raw"
+    train_split: str | None = None
+    val_split: str | None = None
+    test_split: str | None = None
+    height: int = 256
+    width: int = 512
+    num_frames: int = 3
+    test_num_frames: int | None = None
+    image_ext: str = "auto"
+    gt_source: str = "velodyne"
+    batch_size: int = 8
+    num_workers: int = 4
+    pin_memory: bool = True
+    check_files: bool = True
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    synthetic: SyntheticConfig | None = None
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any], prefix: str = "data") -> DataConfig:
+        """Build from a plain mapping (e.g. ``OmegaConf.to_container(cfg.data)``); unknown keys fail."""
+        known = {f.name for f in fields(cls)}
+        kwargs = dict(values)
+        for key in kwargs:
+            if key not in known:
+                raise ConfigError(f"{prefix}.{key}", f"unknown key (known: {sorted(known)})")
+        if isinstance(kwargs.get("augment"), Mapping):
+            kwargs["augment"] = AugmentConfig.from_dict(dict(kwargs["augment"]), f"{prefix}.augment")
+        if isinstance(kwargs.get("synthetic"), Mapping):
+            synthetic = dict(kwargs["synthetic"])
+            allowed = {f.name for f in fields(SyntheticConfig)}
+            for key in synthetic:
+                if key not in allowed:
+                    raise ConfigError(f"{prefix}.synthetic.{key}", f"unknown key (known: {sorted(allowed)})")
+            kwargs["synthetic"] = SyntheticConfig(**synthetic)
+        return cls(**kwargs)
+
+    def validate(self, prefix: str = "data") -> None:
+        """Raise :class:`ConfigError` naming the first key whose value cannot work."""
+        if self.mode not in MODES:
+            raise ConfigError(f"{prefix}.mode", f"expected one of {MODES}, got {self.mode!r}")
+        for key in ("height", "width"):
+            value = getattr(self, key)
+            if not isinstance(value, int) or value <= 0 or value % SIZE_MULTIPLE:
+                raise ConfigError(
+                    f"{prefix}.{key}", f"a positive multiple of {SIZE_MULTIPLE} expected, got {value}"
+                )
+        for key in ("num_frames", "test_num_frames"):
+            value = getattr(self, key)
+            if value is None and key == "test_num_frames":
+                continue
+            allowed = "1, 2 or an odd number" if self.mode == "odometry" else "1, 2 or 3"
+            ok = (
+                isinstance(value, int)
+                and value >= 1
+                and (value <= 3 or (self.mode == "odometry" and value % 2))
+            )
+            if not ok:
+                raise ConfigError(f"{prefix}.{key}", f"{allowed} expected in {self.mode} mode, got {value}")
+        if self.image_ext not in (*IMAGE_EXTS, "auto"):
+            raise ConfigError(
+                f"{prefix}.image_ext", f"expected 'png', 'jpg' or 'auto', got {self.image_ext!r}"
+            )
+        if self.gt_source not in GT_SOURCES:
+            raise ConfigError(f"{prefix}.gt_source", f"expected one of {GT_SOURCES}, got {self.gt_source!r}")
+        if not isinstance(self.batch_size, int) or self.batch_size < 1:
+            raise ConfigError(f"{prefix}.batch_size", f"a positive integer expected, got {self.batch_size}")
+        if not isinstance(self.num_workers, int) or self.num_workers < 0:
+            raise ConfigError(
+                f"{prefix}.num_workers", f"a non-negative integer expected, got {self.num_workers}"
+            )
+        self.augment.validate(f"{prefix}.augment")
+        if self.synthetic is not None and self.mode not in SYNTHETIC_SUBDIRS:
+            raise ConfigError(f"{prefix}.synthetic", f"the synthetic world has no {self.mode!r} data")
+        if self.synthetic is None and not Path(self.root).is_dir():
+            raise ConfigError(
+                f"{prefix}.root", f"{self.root} does not exist (set data.synthetic to generate a world there)"
+            )
+
+    @property
+    def dataset_root(self) -> Path:
+        """The folder the mode's dataset reads (``root`` or its synthetic sub-folder)."""
+        root = Path(self.root)
+        return root / SYNTHETIC_SUBDIRS[self.mode] if self.synthetic is not None else root
+
+
+def default_splits(mode: str, synthetic: bool) -> dict[str, str | None]:
+    """Default ``train``/``val``/``test`` split lists of a mode.
+
+    Synthetic world: raw ``splits/{train,val,test}_files.txt`` (in ``root/raw``), KITTI 2015
+    ``test_files.txt`` for val and test, odometry ``{train,val}_files.txt`` and ``test_files_09.txt``
+    (the ``tiny`` preset has no odometry train/val lists). Real KITTI: Eigen (``eigen_full`` train/val,
+    ``eigen`` test), ``kitti_stereo_2015/test_files.txt``, odometry sequence 09 for val/test. Stereo
+    folder: every frame for training, no val/test. A mode without a default train split needs
+    ``train_split`` set to train.
+    """
+    if mode == "stereo_folder":
+        return {"train": None, "val": None, "test": None}
+    if synthetic:
+        if mode == "raw":
+            return {s: f"splits/{s}_files.txt" for s in ("train", "val", "test")}
+        if mode == "stereo2015":
+            return {"train": None, "val": "test_files.txt", "test": "test_files.txt"}
+        return {"train": "train_files.txt", "val": "val_files.txt", "test": "test_files_09.txt"}
+    if mode == "raw":
+        return {
+            "train": f"{PKG_PREFIX}eigen_full/train_files.txt",
+            "val": f"{PKG_PREFIX}eigen_full/val_files.txt",
+            "test": f"{PKG_PREFIX}eigen/test_files.txt",
+        }
+    if mode == "stereo2015":
+        test = f"{PKG_PREFIX}kitti_stereo_2015/test_files.txt"
+        return {"train": None, "val": test, "test": test}
+    test = f"{PKG_PREFIX}odom/test_files_09.txt"
+    return {"train": None, "val": test, "test": test}
+
+
+class KittiDataModule(pl.LightningDataModule):
+    """Datasets, loaders and on-device augmentation for every data mode (see the module docstring).
+
+    Args:
+        config: a :class:`DataConfig` or a mapping for :meth:`DataConfig.from_dict`; validated here.
+    """
+
+    def __init__(self, config: DataConfig | Mapping[str, Any]) -> None:
+        super().__init__()
+        self.config = config if isinstance(config, DataConfig) else DataConfig.from_dict(config)
+        self.config.validate()
+        self.augmenter = Augmenter(self.config.augment)
+        self.datasets: dict[str, Dataset] = {}
+        self._aug_generator: torch.Generator | None = None
+
+    # ---- data preparation --------------------------------------------------------------------------
+
+    def prepare_data(self) -> None:
+        """Generate the synthetic world when ``synthetic`` is set (no-op if it is complete)."""
+        if self.config.synthetic is not None:
+            # Imported here: only synthetic runs need the generator.
+            from undemon.data.synthetic import generate
+
+            generate(
+                Path(self.config.root), preset=self.config.synthetic.preset, seed=self.config.synthetic.seed
+            )
+
+    def split_path(self, stage: str) -> Path | None:
+        """The resolved split file of ``stage`` (``train``/``val``/``test``), or ``None`` when it has none."""
+        cfg = self.config
+        value = getattr(cfg, f"{stage}_split") or default_splits(cfg.mode, cfg.synthetic is not None)[stage]
+        if value is None:
+            return None
+        if value.startswith(PKG_PREFIX):
+            return SHIPPED_SPLITS_DIR / value[len(PKG_PREFIX) :]
+        path = Path(value)
+        return path if path.is_absolute() else cfg.dataset_root / path
+
+    def build_dataset(self, stage: str) -> Dataset | None:
+        """The dataset of ``stage`` (``train``/``val``/``test``), or ``None`` when the stage has no split."""
+        cfg = self.config
+        split = self.split_path(stage)
+        if stage == "test":
+            num_frames = cfg.test_num_frames or (cfg.num_frames if cfg.mode == "odometry" else 1)
+        else:
+            num_frames = cfg.num_frames
+        if cfg.mode == "stereo_folder":
+            if split is None and stage != "train":
+                return None
+            return StereoFolderDataset(cfg.dataset_root, cfg.height, cfg.width, num_frames, split)
+        if split is None:
+            return None
+        common: dict[str, Any] = {
+            "root": cfg.dataset_root,
+            "split_file": split,
+            "height": cfg.height,
+            "width": cfg.width,
+            "num_frames": num_frames,
+            "image_ext": cfg.image_ext,
+            "with_gt": stage != "train",
+        }
+        dataset: KittiStereoDataset
+        if cfg.mode == "raw":
+            dataset = KittiRawDataset(**common, gt_source=cfg.gt_source)  # type: ignore[arg-type]
+        elif cfg.mode == "stereo2015":
+            dataset = KittiStereo2015Dataset(**common)
+        else:
+            dataset = KittiOdometryDataset(**common)
+        if cfg.check_files:
+            dataset.check_files()
+        return dataset
+
+    def setup(self, stage: str | None = None) -> None:
+        """Build the datasets a Lightning stage (``fit``/``validate``/``test``/``predict``) needs."""
+        if not self.config.dataset_root.is_dir():
+            raise ConfigError("data.root", f"{self.config.dataset_root} does not exist")
+        wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
+        for name in wanted.get(stage, ("train", "val", "test")) if stage else ("train", "val", "test"):
+            if name in self.datasets:
+                continue
+            dataset = self.build_dataset(name)
+            if dataset is None:
+                if name == "train" or stage in ("test", "predict"):
+                    raise ConfigError(
+                        f"data.{name}_split", f"{self.config.mode} mode has no default {name} split"
+                    )
+                continue
+            if name == "train" and len(dataset) < self.config.batch_size:
+                raise ConfigError(
+                    "data.batch_size",
+                    f"{len(dataset)} training samples < batch_size {self.config.batch_size}: with drop_last"
+                    " no batch would be trained",
+                )
+            self.datasets[name] = dataset
+
+    # ---- loaders -----------------------------------------------------------------------------------
+
+    def _loader(self, name: str, train: bool) -> DataLoader:
+        cfg = self.config
+        generator = torch.Generator()
+        generator.manual_seed(torch.initial_seed())
+        return DataLoader(
+            self.datasets[name],
+            batch_size=cfg.batch_size,
+            shuffle=train,
+            drop_last=train,
+            num_workers=cfg.num_workers,
+            persistent_workers=cfg.num_workers > 0,
+            pin_memory=cfg.pin_memory and torch.cuda.is_available(),
+            collate_fn=collate,
+            generator=generator,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        if "train" not in self.datasets:
+            self.setup("fit")
+        return self._loader("train", train=True)
+
+    def val_dataloader(self) -> DataLoader | list:
+        if "val" not in self.datasets:
+            self.setup("validate")
+        # An empty list is Lightning's "no validation" (stereo folders have no val split by default).
+        return self._loader("val", train=False) if "val" in self.datasets else []
+
+    def test_dataloader(self) -> DataLoader:
+        if "test" not in self.datasets:
+            self.setup("test")
+        return self._loader("test", train=False)
+
+    # ---- augmentation ------------------------------------------------------------------------------
+
+    def augment(self, batch: dict[str, Any]) -> dict[str, Any]:
+        """Apply the training augmentation to a batch on its device (own seeded generator)."""
+        if self._aug_generator is None:
+            rank = self.trainer.global_rank if self.trainer is not None else 0
+            self._aug_generator = torch.Generator()
+            self._aug_generator.manual_seed(torch.initial_seed() + rank)
+        return self.augmenter(batch, generator=self._aug_generator)
+
+    def on_after_batch_transfer(self, batch: dict[str, Any], dataloader_idx: int) -> dict[str, Any]:
+        """Augment training batches (after they reach the device); other batches pass unchanged."""
+        if self.trainer is not None and self.trainer.training:
+            return self.augment(batch)
+        return batch
+
+    # ---- camera of the training data -----------------------------------------------------------------
+
+    def camera_info(self) -> dict[str, float]:
+        """Normalised intrinsics and baseline of the training data (first training sample).
+
+        Returns ``fx = fx_px/W``, ``fy = fy_px/H``, ``cx = (cx_px + 0.5)/W``, ``cy = (cy_px + 0.5)/H``
+        (pixel-centre convention of :func:`undemon.data.kitti.scale_intrinsics`, so
+        :func:`intrinsics_from_camera_info` gives the exact K at any size), ``baseline`` (m), and the
+        training ``height``/``width``.
+        """
+        if "train" not in self.datasets:
+            self.setup("fit")
+        K, _, baseline = self.datasets["train"].camera(0)  # type: ignore[attr-defined]
+        h, w = self.config.height, self.config.width
+        return {
+            "fx": float(K[0, 0]) / w,
+            "fy": float(K[1, 1]) / h,
+            "cx": (float(K[0, 2]) + 0.5) / w,
+            "cy": (float(K[1, 2]) + 0.5) / h,
+            "baseline": float(baseline),
+            "height": float(h),
+            "width": float(w),
+        }
+
+
+def intrinsics_from_camera_info(info: Mapping[str, float], height: int, width: int) -> torch.Tensor:
+    """``3,3`` float32 intrinsics at ``(height, width)`` from :meth:`KittiDataModule.camera_info`."""
+    return torch.tensor(
+        [
+            [info["fx"] * width, 0.0, info["cx"] * width - 0.5],
+            [0.0, info["fy"] * height, info["cy"] * height - 0.5],
+            [0.0, 0.0, 1.0],
+        ],
+        dtype=torch.float32,
+    )
