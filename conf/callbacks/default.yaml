@@ -1,0 +1,21 @@
+# @package callbacks
+# The callbacks of a training run (lightning-hydra-template style): each file of this group puts one
+# callback under its own key of `callbacks`, and train.py instantiates every entry that has a
+# `_target_`. Turn one off with `callbacks.image_grids=null`, all of them with `callbacks=none`,
+# change one with e.g. `callbacks.image_grids.every_n_epochs=5`.
+#
+# What a run gets:
+#   model_checkpoint      checkpoints/last.ckpt + the best one by val/abs_rel
+#   rich_progress_bar     progress bar
+#   lr_monitor            the learning rate of every parameter group (train/lr-*), needs a logger
+#   reconstruction_curves one TensorBoard chart of the BIS / DISNet / combined reconstruction loss (Fig. 5)
+#   image_grids           targets, BIS and DISNet reconstructions, disparity, error maps (Figs. 4 and 6)
+#   metric_table          depth metrics per validation: TensorBoard text + metrics_table.csv/.md
+defaults:
+  - model_checkpoint
+  - rich_progress_bar
+  - lr_monitor
+  - reconstruction_curves
+  - image_grids
+  - metric_table
+  - _self_

@@ -1,0 +1,351 @@
+"""TensorBoard callbacks for the paper's figures and tables (configured under ``conf/callbacks/``).
+
+- :class:`ReconstructionCurves`: one chart of the BIS, DISNet and combined appearance losses (Figure 5).
+- :class:`ImageGrids`: target view, BIS and DISNet reconstructions, colour-mapped disparity and error maps
+  of a fixed validation batch (Figures 4 and 6).
+- :class:`MetricTable`: the depth metrics of every validation (and test) as a markdown table in
+  TensorBoard and as ``metrics_table.csv`` / ``.md`` in the run folder.
+
+Under DDP every rank runs the hooks but only global rank zero writes, and files are replaced atomically,
+so a crash never leaves a half-written table. Without a :class:`TensorBoardLogger` (e.g. ``logger=csv``,
+or ``fast_dev_run``, which drops loggers) the TensorBoard parts do nothing.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Final
+
+import lightning.pytorch as pl
+import torch
+from lightning.fabric.utilities.apply_func import move_data_to_device
+from lightning.pytorch.loggers import TensorBoardLogger
+from lightning.pytorch.utilities import rank_zero_warn
+from lightning.pytorch.utilities.types import STEP_OUTPUT
+from torch import Tensor
+
+from undemon.cli.table import DEPTH_METRICS, markdown_table, write_atomic
+from undemon.errors import DataError
+from undemon.viz import colorize, error_map, make_grid
+
+RECONSTRUCTION_CURVES: Final[dict[str, list[str]]] = {
+    stage: [f"{stage}/recon_bis", f"{stage}/recon_dis", f"{stage}/recon_combined"]
+    for stage in ("train", "val")
+}
+"""Default charts of :class:`ReconstructionCurves`: chart title → the scalar tags drawn in it."""
+
+
+def _tensorboard(trainer: pl.Trainer) -> Any | None:
+    """The ``SummaryWriter`` of the trainer's first TensorBoard logger, or ``None`` if it has none."""
+    for logger in trainer.loggers:
+        if isinstance(logger, TensorBoardLogger):
+            return logger.experiment
+    return None
+
+
+class ReconstructionCurves(pl.Callback):
+    """Draw the appearance losses of the bilinear sampler, of DISNet and of both in one TensorBoard chart.
+
+    The model logs each loss as its own scalar (``train/recon_bis``, ``train/recon_dis``,
+    ``train/recon_combined`` and the ``val/`` ones); TensorBoard would put each in its own chart. This
+    callback registers a *custom scalars* layout (the "Custom Scalars" tab) with one multi-line chart per
+    entry of ``charts``, which reproduces the paper's Figure 5. Tags that a model does not log (DISNet's
+    with ``model=d``) simply have no line.
+
+    Args:
+        charts: chart title → scalar tags; defaults to :data:`RECONSTRUCTION_CURVES` (a train and a val
+            chart).
+        category: the collapsible section of the Custom Scalars tab that holds the charts.
+    """
+
+    def __init__(
+        self,
+        charts: Mapping[str, Sequence[str]] | None = None,
+        category: str = "reconstruction loss (BIS vs DIS vs combined)",
+    ) -> None:
+        # Copy into plain containers: Hydra passes DictConfig/ListConfig, which the writer cannot serialise.
+        self.charts = {str(k): [str(t) for t in v] for k, v in (charts or RECONSTRUCTION_CURVES).items()}
+        self.category = category
+
+    def layout(self) -> dict[str, dict[str, list[Any]]]:
+        """``add_custom_scalars`` layout: ``{category: {chart title: ["Multiline", tag regexes]}}``."""
+        # The plugin matches each entry as a regular expression; anchoring it keeps "train/recon_dis" from
+        # also drawing any tag that merely starts with it.
+        return {
+            self.category: {
+                title: ["Multiline", [f"^{re.escape(tag)}$" for tag in tags]]
+                for title, tags in self.charts.items()
+            }
+        }
+
+    def on_fit_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        writer = _tensorboard(trainer)
+        if writer is not None and trainer.is_global_zero:
+            writer.add_custom_scalars(self.layout())
+
+
+def _first_samples(batch: Any, n: int) -> Any:
+    """The first ``n`` samples of a collated batch, detached and on the CPU.
+
+    Tensors are cut along dim 0; lists (per-sample values such as ``gt_depth``) keep their first ``n``
+    items; mappings recurse; anything else is kept as is.
+    """
+    if isinstance(batch, Tensor):
+        return batch[:n].detach().cpu() if batch.ndim else batch.detach().cpu()
+    if isinstance(batch, Mapping):
+        return {k: _first_samples(v, n) for k, v in batch.items()}
+    if isinstance(batch, list):
+        return [v.detach().cpu() if isinstance(v, Tensor) else v for v in batch[:n]]
+    return batch
+
+
+def reconstruction_grids(
+    out: Mapping[str, Tensor],
+    max_images: int | None = None,
+    disp_cmap: str = "magma",
+    error_cmap: str = "turbo",
+) -> dict[str, Tensor]:
+    """Build the image grids of one ``reconstruct`` output: one column per sample, one row per image.
+
+    Args:
+        out: ``UnDEMoN.reconstruct`` output. Images ``B,3,H,W`` in [0, 1]: ``target_{v}``, ``bis_{v}``
+            and, when the model has a DISNet, ``dis_{v}`` for ``v`` in ``left``/``right``;
+            ``disp_{v}``: ``B,1,H,W``; with a PoseNet ``temporal_target`` / ``temporal_recon``.
+        max_images: at most this many columns.
+        disp_cmap, error_cmap: colour maps of the disparity and of the error rows.
+
+    Returns:
+        ``{"left": grid, "right": grid[, "temporal": grid]}``, each grid ``3,H',W'``. View rows: target,
+        BIS reconstruction, [DIS reconstruction], disparity, |target − BIS|, [|target − DIS|]. Temporal
+        rows: target, reconstruction from the neighbouring frame(s), |target − reconstruction|.
+        The error rows of one sample share one colour range (0 to the 95th percentile of both), so BIS
+        and DIS errors can be compared by colour.
+    """
+    grids: dict[str, Tensor] = {}
+    for view in ("left", "right"):
+        target = out[f"target_{view}"]
+        recons = [out[f"bis_{view}"]] + ([out[f"dis_{view}"]] if f"dis_{view}" in out else [])
+        errors = [error_map(target, r) for r in recons]
+        grids[view] = make_grid(
+            [
+                target,
+                *recons,
+                colorize(out[f"disp_{view}"], cmap=disp_cmap),
+                *_colorize_shared(errors, error_cmap),
+            ],
+            max_images=max_images,
+        )
+    if "temporal_target" in out:
+        target, recon = out["temporal_target"], out["temporal_recon"]
+        grids["temporal"] = make_grid(
+            [target, recon, *_colorize_shared([error_map(target, recon)], error_cmap)], max_images=max_images
+        )
+    return grids
+
+
+def _colorize_shared(errors: Sequence[Tensor], cmap: str) -> list[Tensor]:
+    """Colour-map ``B,1,H,W`` error maps with one range per sample, common to all maps."""
+    # Concatenating along the width makes the per-sample percentile cover every map of that sample.
+    vmax = torch.quantile(torch.cat(list(errors), dim=3).flatten(1).float(), 0.95, dim=1)
+    return [colorize(e, vmin=0.0, vmax=vmax, cmap=cmap) for e in errors]
+
+
+class ImageGrids(pl.Callback):
+    """Every ``every_n_epochs`` validations, log reconstruction grids of a fixed validation batch.
+
+    The first validation batch (from the sanity check when there is one) is cached on the CPU, so every
+    grid shows the same scenes and their improvement over training can be followed. The grids
+    (:func:`reconstruction_grids`) go to TensorBoard as ``<tag_prefix>/left``, ``/right`` and, with a
+    PoseNet, ``/temporal``, at the trainer's global step; a text ``<tag_prefix>/legend`` names the rows.
+
+    Args:
+        every_n_epochs: log after validations number N, 2N, … (the sanity check does not count). Counted
+            per validation run, so it also works with ``val_check_interval`` validations inside an epoch.
+        max_images: samples (columns) per grid.
+        tag_prefix: TensorBoard tag prefix.
+        disp_cmap, error_cmap: colour maps (:data:`undemon.viz.CMAPS`).
+
+    The LightningModule must provide ``reconstruct(batch) -> dict[str, Tensor]`` (see
+    :func:`reconstruction_grids` for the keys).
+    """
+
+    def __init__(
+        self,
+        every_n_epochs: int = 1,
+        max_images: int = 4,
+        tag_prefix: str = "val_images",
+        disp_cmap: str = "magma",
+        error_cmap: str = "turbo",
+    ) -> None:
+        if every_n_epochs < 1 or max_images < 1:
+            raise ValueError(
+                f"every_n_epochs and max_images must be >= 1, got {every_n_epochs}, {max_images}"
+            )
+        self.every_n_epochs = every_n_epochs
+        self.max_images = max_images
+        self.tag_prefix = tag_prefix
+        self.disp_cmap = disp_cmap
+        self.error_cmap = error_cmap
+        self._batch: Any = None
+        self._validations = 0
+        self._legend_written = False
+
+    def setup(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
+        # Fail at start-up rather than after the first validation epoch.
+        if not callable(getattr(pl_module, "reconstruct", None)):
+            raise TypeError(
+                f"ImageGrids needs {type(pl_module).__name__}.reconstruct(batch) -> dict[str, Tensor]"
+            )
+
+    def on_validation_batch_end(
+        self,
+        trainer: pl.Trainer,
+        pl_module: pl.LightningModule,
+        outputs: STEP_OUTPUT,
+        batch: Any,
+        batch_idx: int,
+        dataloader_idx: int = 0,
+    ) -> None:
+        if (
+            self._batch is None
+            and batch_idx == 0
+            and dataloader_idx == 0
+            and trainer.is_global_zero
+            and _tensorboard(trainer) is not None
+        ):
+            self._batch = _first_samples(batch, self.max_images)
+
+    def on_validation_epoch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if trainer.sanity_checking:
+            return
+        # Counted on every rank, so the count is the same everywhere and in a checkpoint from any rank.
+        self._validations += 1
+        writer = _tensorboard(trainer)
+        if self._validations % self.every_n_epochs or not trainer.is_global_zero or writer is None:
+            return
+        if self._batch is None:  # no validation batch (e.g. limit_val_batches=0)
+            return
+        out = pl_module.reconstruct(move_data_to_device(self._batch, pl_module.device))  # type: ignore[operator]
+        grids = reconstruction_grids(out, self.max_images, self.disp_cmap, self.error_cmap)
+        for name, grid in grids.items():
+            writer.add_image(f"{self.tag_prefix}/{name}", grid.cpu(), global_step=trainer.global_step)
+        if not self._legend_written:
+            legend = _legend(out, self.disp_cmap, self.error_cmap)
+            writer.add_text(f"{self.tag_prefix}/legend", legend, global_step=trainer.global_step)
+            self._legend_written = True
+
+    @property
+    def state_key(self) -> str:
+        # Unique per tag prefix, so several ImageGrids keep separate counters in one checkpoint.
+        return self._generate_state_key(tag_prefix=self.tag_prefix)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"validations": self._validations}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._validations = int(state_dict["validations"])
+
+
+def _legend(out: Mapping[str, Tensor], disp_cmap: str, error_cmap: str) -> str:
+    """Markdown list naming the rows of each grid, top to bottom."""
+    dis = "dis_left" in out
+    view = [
+        "target",
+        "BIS reconstruction",
+        *(["DISNet reconstruction"] if dis else []),
+        f"disparity ({disp_cmap})",
+    ]
+    view += [f"|target − BIS| ({error_cmap})", *([f"|target − DISNet| ({error_cmap})"] if dis else [])]
+    lines = [f"- **left**, **right**: {', '.join(view)}"]
+    if "temporal_target" in out:
+        temporal = [
+            "target frame",
+            "reconstruction from its neighbour(s)",
+            f"|target − reconstruction| ({error_cmap})",
+        ]
+        lines.append(f"- **temporal**: {', '.join(temporal)}")
+    return "Rows of each grid, top to bottom (one column per sample):\n\n" + "\n".join(lines)
+
+
+class MetricTable(pl.Callback):
+    """After every validation (and at the end of testing) record the depth metrics as a table.
+
+    Reads ``<stage>/abs_rel`` … ``<stage>/a3`` from ``trainer.callback_metrics`` and
+
+    - logs a one-row markdown table as TensorBoard text ``<stage>/metric_table`` at the global step;
+    - appends a row ``stage, epoch, step, abs_rel, …, a3`` to ``<output_dir>/<filename>.csv``;
+    - rewrites ``<output_dir>/<filename>.md`` with every row of that CSV, columns in the paper's order.
+
+    It runs in ``on_validation_end`` / ``on_test_end``, not in ``on_*_epoch_end``: Lightning calls the
+    callbacks' epoch-end hook before the LightningModule's, so metrics the model logs in its own
+    epoch-end hook would not be in ``callback_metrics`` yet. The CSV is the only state: a resumed run
+    in the same folder keeps appending to it. Sanity-check validations are not recorded; if a metric is
+    missing the row is skipped with a warning.
+
+    Args:
+        filename: file stem of the CSV and markdown files.
+        output_dir: run folder; ``None`` means ``trainer.default_root_dir``.
+    """
+
+    def __init__(self, filename: str = "metrics_table", output_dir: str | Path | None = None) -> None:
+        self.filename = filename
+        self.output_dir = None if output_dir is None else Path(output_dir)
+
+    def on_validation_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if not trainer.sanity_checking:
+            self._record(trainer, "val")
+
+    def on_test_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        self._record(trainer, "test")
+
+    @property
+    def columns(self) -> list[str]:
+        """CSV header."""
+        return ["stage", "epoch", "step", *(key for key, _ in DEPTH_METRICS)]
+
+    def paths(self, trainer: pl.Trainer) -> tuple[Path, Path]:
+        """``(csv_path, md_path)`` in the run folder."""
+        root = self.output_dir if self.output_dir is not None else Path(trainer.default_root_dir)
+        return root / f"{self.filename}.csv", root / f"{self.filename}.md"
+
+    def _record(self, trainer: pl.Trainer, stage: str) -> None:
+        if not trainer.is_global_zero:
+            return
+        names = [f"{stage}/{key}" for key, _ in DEPTH_METRICS]
+        missing = [n for n in names if n not in trainer.callback_metrics]
+        if missing:
+            rank_zero_warn(f"MetricTable: no {', '.join(missing)} in the logged metrics; {stage} row skipped")
+            return
+        values = [float(trainer.callback_metrics[n]) for n in names]
+        row = [stage, str(trainer.current_epoch), str(trainer.global_step), *(f"{v:.10g}" for v in values)]
+
+        csv_path, md_path = self.paths(trainer)
+        rows = [*self._read_rows(csv_path), row]
+        buffer = io.StringIO()
+        csv.writer(buffer, lineterminator="\n").writerows([self.columns, *rows])
+        write_atomic(csv_path, buffer.getvalue())
+        write_atomic(md_path, self._markdown(rows))
+
+        writer = _tensorboard(trainer)
+        if writer is not None:
+            writer.add_text(f"{stage}/metric_table", self._markdown([row]), global_step=trainer.global_step)
+
+    def _read_rows(self, path: Path) -> list[list[str]]:
+        if not path.is_file():
+            return []
+        lines = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8"))))
+        if not lines:
+            return []
+        header, *rows = lines
+        if header != self.columns:
+            raise DataError(path, f"unexpected header {header}, expected {self.columns}")
+        return rows
+
+    @staticmethod
+    def _markdown(rows: Sequence[Sequence[str]]) -> str:
+        header = ["stage", "epoch", "step", *(label for _, label in DEPTH_METRICS)]
+        return markdown_table(header, [[*r[:3], *(f"{float(v):.4f}" for v in r[3:])] for r in rows])

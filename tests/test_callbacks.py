@@ -1,0 +1,306 @@
+"""The TensorBoard callbacks, driven by a real Lightning ``Trainer`` with a tiny fake model; the event file
+is read back to check what a user would see in TensorBoard."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import lightning.pytorch as pl
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from tensorboard.plugins.custom_scalar import layout_pb2
+from torch import Tensor
+from torch.utils.data import DataLoader
+
+from undemon.callbacks import ImageGrids, MetricTable, ReconstructionCurves, reconstruction_grids
+from undemon.cli.table import DEPTH_METRICS
+from undemon.errors import DataError
+
+H, W, BATCH = 16, 32, 3
+METRIC_KEYS = [k for k, _ in DEPTH_METRICS]
+
+
+class FakeUnDEMoN(pl.LightningModule):
+    """Stands in for ``undemon.model.UnDEMoN``: the same logged names and ``reconstruct`` contract.
+
+    The metrics are deterministic functions of the step so the test can predict the table.
+    """
+
+    def __init__(self, dis: bool = True, pose: bool = True) -> None:
+        super().__init__()
+        self.dis, self.pose = dis, pose
+        self.net = torch.nn.Conv2d(3, 2, 3, padding=1)
+
+    def _recon_losses(self, batch: dict[str, Tensor], stage: str) -> Tensor:
+        bis = (self.net(batch["left"]).mean() - batch["right"].mean()).abs()
+        self.log(f"{stage}/recon_bis", bis)
+        if self.dis:
+            self.log(f"{stage}/recon_dis", 0.5 * bis)
+            self.log(f"{stage}/recon_combined", 1.5 * bis)
+        return bis
+
+    def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        loss = self._recon_losses(batch, "train")
+        for name in ("L1ap", "L2ap", "L3ap", "Lds", "Llr", "total"):
+            self.log(f"train/{name}", loss)
+        return loss
+
+    def _log_metrics(self, stage: str) -> None:
+        # One distinct, known value per metric and step: value = (index + 1) / 10 + global_step.
+        for i, key in enumerate(METRIC_KEYS):
+            self.log(f"{stage}/{key}", (i + 1) / 10 + self.global_step)
+
+    def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        self._recon_losses(batch, "val")
+        self._log_metrics("val")
+
+    def test_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        self._log_metrics("test")
+
+    @torch.no_grad()
+    def reconstruct(self, batch: dict[str, Any]) -> dict[str, Tensor]:
+        left, right = batch["left"], batch["right"]
+        disp = torch.sigmoid(self.net(left)) * 0.3
+        out = {
+            "target_left": left,
+            "target_right": right,
+            "bis_left": right.flip(-1),
+            "bis_right": left.flip(-1),
+            "disp_left": disp[:, :1],
+            "disp_right": disp[:, 1:],
+        }
+        if self.dis:
+            out |= {"dis_left": 0.5 * left, "dis_right": 0.5 * right}
+        if self.pose:
+            out |= {"temporal_target": left, "temporal_recon": left.roll(1, dims=-1)}
+        return out
+
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        return torch.optim.SGD(self.parameters(), lr=0.01)
+
+
+def _loader(n: int) -> DataLoader:
+    g = torch.Generator().manual_seed(0)
+    samples = [
+        {"left": torch.rand(3, H, W, generator=g), "right": torch.rand(3, H, W, generator=g), "index": i}
+        for i in range(n)
+    ]
+    return DataLoader(samples, batch_size=BATCH)
+
+
+def _fit(
+    root: Path, model: FakeUnDEMoN, callbacks: list[pl.Callback], logger: Any, test: bool = False
+) -> pl.Trainer:
+    trainer = pl.Trainer(
+        default_root_dir=root,
+        accelerator="cpu",
+        max_epochs=2,
+        limit_train_batches=2,
+        limit_val_batches=1,
+        num_sanity_val_steps=1,
+        logger=logger,
+        callbacks=callbacks,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        log_every_n_steps=1,
+    )
+    trainer.fit(model, _loader(2 * BATCH), _loader(BATCH))
+    if test:
+        trainer.test(model, _loader(BATCH), verbose=False)
+    return trainer
+
+
+def _events(log_dir: str) -> EventAccumulator:
+    acc = EventAccumulator(log_dir, size_guidance={"images": 0, "tensors": 0, "scalars": 0})
+    acc.Reload()
+    return acc
+
+
+def _text(acc: EventAccumulator, tag: str) -> list[tuple[int, str]]:
+    # SummaryWriter.add_text stores its markdown under "<tag>/text_summary".
+    return [(e.step, e.tensor_proto.string_val[0].decode()) for e in acc.Tensors(f"{tag}/text_summary")]
+
+
+def _callbacks() -> list[pl.Callback]:
+    return [ReconstructionCurves(), ImageGrids(every_n_epochs=1, max_images=2), MetricTable()]
+
+
+def test_event_file_has_curves_layout_grids_and_metric_table(tmp_path: Path) -> None:
+    logger = TensorBoardLogger(tmp_path, name="tb")
+    _fit(
+        tmp_path,
+        FakeUnDEMoN(),
+        [*_callbacks(), ImageGrids(every_n_epochs=2, tag_prefix="every2")],
+        logger,
+        test=True,
+    )
+    acc = _events(logger.log_dir)
+    tags = acc.Tags()
+
+    # Figure 5: the three curves are separate scalars, drawn together by the custom-scalars layout.
+    for stage in ("train", "val"):
+        for name in ("recon_bis", "recon_dis", "recon_combined"):
+            assert f"{stage}/{name}" in tags["scalars"]
+    layout = layout_pb2.Layout()
+    layout.ParseFromString(acc.Tensors("custom_scalars__config__")[0].tensor_proto.string_val[0])
+    charts = {c.title: list(c.multiline.tag) for cat in layout.category for c in cat.chart}
+    assert charts == {
+        "train": ["^train/recon_bis$", "^train/recon_dis$", "^train/recon_combined$"],
+        "val": ["^val/recon_bis$", "^val/recon_dis$", "^val/recon_combined$"],
+    }
+
+    # Figures 4 and 6: one grid per view (6 rows) and a temporal grid (3 rows), 2 columns each, at the
+    # global step of both validations (sanity check excluded).
+    def size(rows: int, cols: int) -> tuple[int, int]:
+        return rows * (H + 2) + 2, cols * (W + 2) + 2
+
+    expected = {
+        "val_images/left": size(6, 2),
+        "val_images/right": size(6, 2),
+        "val_images/temporal": size(3, 2),
+    }
+    assert set(tags["images"]) == set(expected) | {"every2/left", "every2/right", "every2/temporal"}
+    for tag, (height, width) in expected.items():
+        events = acc.Images(tag)
+        assert [e.step for e in events] == [2, 4]
+        assert all((e.height, e.width) == (height, width) for e in events)
+    assert "DISNet reconstruction" in _text(acc, "val_images/legend")[0][1]
+
+    # Metric table text: one per validation, plus the test one; header in the paper's order.
+    val_tables = _text(acc, "val/metric_table")
+    assert [step for step, _ in val_tables] == [2, 4]
+    header = val_tables[0][1].splitlines()[0]
+    assert [c.strip() for c in header.strip("|").split("|")][3:] == [label for _, label in DEPTH_METRICS]
+    assert "2.1000" in val_tables[0][1]  # abs_rel logged at step 2 = 0.1 + 2
+    assert [step for step, _ in _text(acc, "test/metric_table")] == [4]
+
+    with (tmp_path / "metrics_table.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["stage"], r["epoch"], r["step"]) for r in rows] == [
+        ("val", "0", "2"),
+        ("val", "1", "4"),
+        ("test", "2", "4"),
+    ]
+    for r in rows:
+        assert [float(r[k]) for k in METRIC_KEYS] == pytest.approx(
+            [(i + 1) / 10 + int(r["step"]) for i in range(7)]
+        )
+    md = (tmp_path / "metrics_table.md").read_text().splitlines()
+    assert len(md) == 2 + 3 and md[-1].startswith("| test") and "4.7000" in md[-1]
+
+    # The every-2nd-validation grids only exist at the second validation.
+    assert [e.step for e in acc.Images("every2/left")] == [4]
+
+
+def test_nothing_is_written_off_global_rank_zero(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # As on rank 1 of a DDP run: the logger itself still writes (Lightning guards it), our callbacks not.
+    monkeypatch.setattr(pl.Trainer, "is_global_zero", property(lambda self: False))
+    logger = TensorBoardLogger(tmp_path, name="tb")
+    _fit(tmp_path, FakeUnDEMoN(), _callbacks(), logger)
+    tags = _events(logger.log_dir).Tags()
+    assert "train/recon_bis" in tags["scalars"]
+    assert tags["images"] == [] and tags["tensors"] == []
+    assert not list(tmp_path.glob("metrics_table.*"))
+
+
+def test_without_tensorboard_only_the_files_are_written(tmp_path: Path) -> None:
+    _fit(tmp_path, FakeUnDEMoN(), _callbacks(), CSVLogger(tmp_path))
+    assert (tmp_path / "metrics_table.csv").read_text().count("\nval,") == 2
+    assert not list(tmp_path.rglob("events.out.tfevents.*"))
+
+
+def test_grids_without_disnet_or_posenet_skip_those_rows() -> None:
+    torch.manual_seed(0)
+    batch = {"left": torch.rand(BATCH, 3, H, W), "right": torch.rand(BATCH, 3, H, W)}
+    grids = reconstruction_grids(FakeUnDEMoN(dis=False, pose=False).reconstruct(batch), max_images=2)
+    assert set(grids) == {"left", "right"}
+    # 4 rows: target, BIS, disparity, |target - BIS|.
+    assert grids["left"].shape == (3, 4 * (H + 2) + 2, 2 * (W + 2) + 2)
+    full = reconstruction_grids(FakeUnDEMoN().reconstruct(batch))
+    assert full["left"].shape == (3, 6 * (H + 2) + 2, BATCH * (W + 2) + 2)
+    # Row 0 is the target itself; the rest are in [0, 1].
+    torch.testing.assert_close(full["left"][:, 2 : 2 + H, 2 : 2 + W], batch["left"][0])
+    assert 0.0 <= full["left"].min() and full["left"].max() <= 1.0
+
+
+def test_image_grids_state_and_contract() -> None:
+    grids = ImageGrids(every_n_epochs=3)
+    grids._validations = 5
+    restored = ImageGrids(every_n_epochs=3)
+    restored.load_state_dict(grids.state_dict())
+    assert restored.state_dict() == {"validations": 5}
+    with pytest.raises(TypeError, match="reconstruct"):
+        ImageGrids().setup(pl.Trainer(logger=False), pl.LightningModule(), "fit")
+    with pytest.raises(ValueError):
+        ImageGrids(every_n_epochs=0)
+
+
+def _fake_trainer(root: Path, metrics: dict[str, float], step: int) -> Any:
+    """Just what MetricTable reads from a Trainer."""
+    return SimpleNamespace(
+        is_global_zero=True,
+        callback_metrics={k: torch.tensor(v) for k, v in metrics.items()},
+        current_epoch=0,
+        global_step=step,
+        default_root_dir=str(root),
+        loggers=[],
+        sanity_checking=False,
+    )
+
+
+def test_metric_table_appends_to_an_existing_csv_and_checks_it(tmp_path: Path) -> None:
+    metrics = {f"val/{k}": 0.5 for k in METRIC_KEYS}
+    table = MetricTable(filename="t", output_dir=tmp_path / "run")
+    table.on_validation_end(_fake_trainer(tmp_path, metrics, 10), pl.LightningModule())
+    # A resumed run: a new callback object continues the same file.
+    MetricTable(filename="t", output_dir=tmp_path / "run").on_validation_end(
+        _fake_trainer(tmp_path, metrics, 20), pl.LightningModule()
+    )
+    lines = (tmp_path / "run/t.csv").read_text().splitlines()
+    assert lines[0] == "stage,epoch,step," + ",".join(METRIC_KEYS)
+    assert [line.split(",")[2] for line in lines[1:]] == ["10", "20"]
+    assert len((tmp_path / "run/t.md").read_text().splitlines()) == 4
+    assert not list((tmp_path / "run").glob(".*"))  # no temp files left behind
+
+    (tmp_path / "run/t.csv").write_text("epoch,loss\n")
+    with pytest.raises(DataError, match=r"t\.csv: unexpected header"):
+        table.on_validation_end(_fake_trainer(tmp_path, metrics, 30), pl.LightningModule())
+
+
+def test_metric_table_skips_a_row_with_missing_metrics(tmp_path: Path) -> None:
+    partial = {f"val/{k}": 0.5 for k in METRIC_KEYS[:-1]}
+    with pytest.warns(UserWarning, match="val/a3"):
+        MetricTable().on_validation_end(_fake_trainer(tmp_path, partial, 1), pl.LightningModule())
+    assert not list(tmp_path.iterdir())
+
+
+def test_callback_configs_compose_and_instantiate(tmp_path: Path) -> None:
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        cfg = compose(overrides=["+callbacks=default", f"+paths.output_dir={tmp_path}"])
+        empty = compose(overrides=["+callbacks=none"])
+    built = {name: instantiate(node) for name, node in cfg.callbacks.items()}
+    assert {name: type(cb) for name, cb in built.items()} == {
+        "model_checkpoint": ModelCheckpoint,
+        "rich_progress_bar": RichProgressBar,
+        "lr_monitor": LearningRateMonitor,
+        "reconstruction_curves": ReconstructionCurves,
+        "image_grids": ImageGrids,
+        "metric_table": MetricTable,
+    }
+    ckpt = built["model_checkpoint"]
+    assert (ckpt.monitor, ckpt.mode, ckpt.save_top_k, ckpt.save_last) == ("val/abs_rel", "min", 1, True)
+    name = ckpt.format_checkpoint_name({"step": torch.tensor(40), "val/abs_rel": torch.tensor(0.12345)})
+    assert name == str(tmp_path / "checkpoints" / "step_0000040-abs_rel_0.1235.ckpt")
+    assert built["metric_table"].output_dir == tmp_path
+    assert built["reconstruction_curves"].layout() == ReconstructionCurves().layout()
+    assert not empty.get("callbacks")
