@@ -112,17 +112,17 @@ def test_dispnet_outputs_at_256x512_are_in_open_range() -> None:
         assert disp.min().item() > 0.0 and disp.max().item() < 0.3
 
 
-@pytest.mark.parametrize(("height", "width"), [(64, 128), (96, 320)])
-def test_dispnet_any_size_multiple_of_32_and_batch_independence(height: int, width: int) -> None:
+@pytest.mark.parametrize(("batch", "height", "width"), [(3, 64, 128), (1, 96, 320)])
+def test_dispnet_any_size_multiple_of_32_and_batch_independence(batch: int, height: int, width: int) -> None:
     net = DispNet().eval()
-    batch = torch.rand(3, 3, height, width)
+    images = torch.rand(batch, 3, height, width)
     with torch.no_grad():
-        disps = net(batch)
-        single = net(batch[1:2])
-    for scale, (disp, alone) in enumerate(zip(disps, single, strict=True)):
-        assert tuple(disp.shape) == (3, 2, height >> scale, width >> scale)
+        disps = net(images)
+        last_alone = net(images[-1:])
+    for scale, (disp, alone) in enumerate(zip(disps, last_alone, strict=True)):
+        assert tuple(disp.shape) == (batch, 2, height >> scale, width >> scale)
         # A sample's prediction must not depend on the rest of the batch.
-        torch.testing.assert_close(disp[1:2], alone, atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(disp[-1:], alone, atol=1e-5, rtol=1e-5)
 
 
 @pytest.mark.parametrize("net_factory", [DispNet, DISNet])
@@ -146,7 +146,7 @@ def test_dispnet_activation_is_max_disp_sigmoid() -> None:
     with torch.no_grad():
         for head, bias in zip(net.heads(), (-1.0, 0.0, 0.5, 2.0), strict=True):
             head.bias.fill_(bias)
-        disps = net(torch.rand(2, 3, 64, 64))
+        disps = net(torch.rand(2, 3, 32, 32))
     for disp, bias in zip(disps, (-1.0, 0.0, 0.5, 2.0), strict=True):
         torch.testing.assert_close(disp, torch.full_like(disp, 0.2 / (1.0 + math.exp(-bias))))
 
@@ -154,14 +154,14 @@ def test_dispnet_activation_is_max_disp_sigmoid() -> None:
 def test_init_disp_sets_initial_disparity() -> None:
     net = DispNet(init_disp=0.03)
     with torch.no_grad():
-        disps = net(torch.rand(2, 3, 64, 128))
+        disps = net(torch.rand(1, 3, 64, 128))
     for disp in disps:
         assert abs(disp.mean().item() - 0.03) < 0.003
         assert (disp - 0.03).abs().max().item() < 0.01
     # With the features removed the head outputs its bias alone: exactly init_disp.
     zero_head_weights(net)
     with torch.no_grad():
-        for disp in net(torch.rand(1, 3, 64, 64)):
+        for disp in net(torch.rand(1, 3, 32, 32)):
             torch.testing.assert_close(disp, torch.full_like(disp, 0.03))
 
 
@@ -169,7 +169,7 @@ def test_default_init_starts_at_half_max_disp() -> None:
     net = DispNet()
     zero_head_weights(net)
     with torch.no_grad():
-        for disp in net(torch.rand(1, 3, 64, 64)):
+        for disp in net(torch.rand(1, 3, 32, 32)):
             torch.testing.assert_close(disp, torch.full_like(disp, 0.15))
 
 
@@ -194,7 +194,7 @@ def test_each_coarse_disparity_feeds_the_next_finer_scale(coarse: int) -> None:
     # disp_s enters the network again only as disp_s* in the next finer iconv, so shifting its bias
     # must change disp_{s-1} and leave disp_s+1… (computed before it) exactly as they were.
     net = DispNet().eval()
-    x = torch.rand(1, 3, 64, 64)
+    x = torch.rand(1, 3, 32, 64)
     with torch.no_grad():
         before = net(x)
         getattr(net, f"pred{coarse}").bias.add_(1.0)
@@ -226,9 +226,9 @@ def test_disnet_has_no_output_activation() -> None:
     with torch.no_grad():
         for head in net.heads():
             head.bias.copy_(torch.tensor([-2.0, 0.5, 7.0]))
-        images = net(torch.rand(1, 4, 64, 64))
+        images = net(torch.rand(1, 4, 32, 32))
     for image in images:
-        torch.testing.assert_close(image[0, :, 3, 5], torch.tensor([-2.0, 0.5, 7.0]))
+        torch.testing.assert_close(image[0, :, 1, 2], torch.tensor([-2.0, 0.5, 7.0]))
 
 
 # ----------------------------------------------------------------------------------------- PoseNet
@@ -303,7 +303,7 @@ def _outputs_sum(net: nn.Module, x: Tensor) -> Tensor:
 
 @pytest.mark.parametrize(
     ("make_net", "shape"),
-    [(DispNet, (2, 3, 64, 64)), (DISNet, (2, 4, 64, 64)), (lambda: PoseNet(3, 64, 64), (2, 9, 64, 64))],
+    [(DispNet, (2, 3, 32, 64)), (DISNet, (2, 4, 32, 64)), (lambda: PoseNet(3, 64, 64), (2, 9, 64, 64))],
     ids=["DispNet", "DISNet", "PoseNet"],
 )
 def test_gradient_reaches_every_parameter(make_net: Callable[[], nn.Module], shape: tuple[int, ...]) -> None:
@@ -317,10 +317,11 @@ def test_gradient_reaches_every_parameter(make_net: Callable[[], nn.Module], sha
 @pytest.mark.filterwarnings("ignore:`torch.jit:DeprecationWarning")
 def test_dispnet_trace_and_script_match_eager() -> None:
     net = DispNet().eval()
-    x = torch.rand(3, 3, 96, 128)
+    x = torch.rand(3, 3, 64, 96)
     with torch.no_grad():
         eager = net(x)
-        traced = torch.jit.trace(net, torch.rand(2, 3, 96, 128))(x)
+        # Traced at another batch size and size: nothing in the graph may be frozen to them.
+        traced = torch.jit.trace(net, torch.rand(1, 3, 32, 64))(x)
         scripted = torch.jit.script(net)(x)
     for expected, from_trace, from_script in zip(eager, traced, scripted, strict=True):
         torch.testing.assert_close(from_trace, expected)
