@@ -1,0 +1,22 @@
+# python predict.py ckpt_path=CKPT input=PATH [output=DIR] [key=value ...]
+# Runs undemon.predict.run; see that module's docstring for the inputs, outputs and the focal default.
+ckpt_path: ???          # a checkpoint written by train.py (any ablation: d, d_dis, d_dis_p)
+input: ???              # an image, a folder of png/jpg/jpeg images, a multi-frame gif/tiff, or a video
+# folder for <stem>_disp.png, <stem>_depth.png (and .npy with save_npy); a new one per run by default
+output: predictions/${now:%Y-%m-%d_%H-%M-%S}
+batch_size: 4
+post_process: false     # monodepth flip post-processing (doubles the compute)
+save_npy: false         # also write float32 disparity (fraction of width) and depth (m) at the input size
+focal: null             # px at the input size; null: calib, else the training fx scaled to the input width
+calib: null             # KITTI calib_cam_to_cam.txt: P_rect_02[0,0] rescaled by W_input / S_rect_02 width
+baseline: null          # metres; null: the checkpoint's training baseline (what the network learned)
+device: auto            # auto | cpu | cuda
+progress: true
+
+hydra:
+  job:
+    chdir: false
+  # Keep the composed config and the log beside the predictions they produced.
+  run:
+    dir: ${output}
+  output_subdir: .hydra

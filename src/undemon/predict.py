@@ -1,0 +1,358 @@
+"""Run a trained DispNet on your own images, folders of images or videos, and write disparity and depth.
+
+``run(...)`` is the whole of ``python predict.py`` (the root script only composes the Hydra config), so
+tests and notebooks call it in-process.
+
+Inputs
+------
+* an image (``.png``, ``.jpg``, ``.jpeg``);
+* a folder: every ``.png``/``.jpg``/``.jpeg`` directly inside it, sorted by name (other files are ignored);
+* a multi-frame ``.gif``/``.tif``/``.tiff`` (read with Pillow, no extra dependency);
+* a video (``.mp4``, ``.avi``, ``.mov``, ``.mkv``, ``.webm``), read with the optional PyAV package
+  (``pip install 'av>=14'``; without it a video input fails at once with that hint).
+
+Frames of a multi-frame input are named ``<stem>_<index:06d>``. An input that cannot be read is reported
+by name and skipped; the others are still written, and :class:`PredictResult` lists the failures so the
+caller can exit non-zero.
+
+Outputs (per frame, at the input's own size)
+--------------------------------------------
+* ``<stem>_disp.png``: the left disparity, colour-mapped;
+* ``<stem>_depth.png``: metric depth as 16-bit PNG in the KITTI convention (metres·256, clipped to
+  ``[1, 65535]`` for valid pixels, 0 = invalid);
+* with ``save_npy``: ``<stem>_disp.npy`` (float32 ``H,W``, fraction of the width) and ``<stem>_depth.npy``
+  (float32 ``H,W``, metres).
+
+Metric depth
+------------
+``depth = focal · baseline / (disp · W_input)`` (docs/design.md). A stereo-trained network predicts the
+disparity its *training* rig would see, so the baseline defaults to the checkpoint's training baseline.
+The focal length, in pixels at the input size, is in order of precedence:
+
+1. ``focal``: given by the user (the same value for every input, so use it for inputs of one camera);
+2. ``calib``: ``P_rect_02[0,0]`` of a KITTI ``calib_cam_to_cam.txt``, rescaled by
+   ``W_input / W_calib`` where the file's ``S_rect_02`` gives the calibrated width ``W_calib`` (without
+   ``S_rect_02`` the calibration is taken to be at the input size);
+3. default: the training intrinsics, ``fx`` normalised by width from the checkpoint, times ``W_input``,
+   i.e. the assumption that the images come from a camera with the training camera's field of view.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import logging
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from PIL import Image, ImageSequence, UnidentifiedImageError
+from rich.progress import Progress
+from torch import Tensor, nn
+
+from undemon.checkpoint import build_dispnet
+from undemon.cli.table import write_atomic
+from undemon.data.kitti import image_to_tensor, load_cam_to_cam_calib, read_image
+from undemon.errors import ConfigError, DataError
+from undemon.eval.depth import post_process_disparity
+from undemon.viz import colorize, save_png
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".jpg", ".jpeg")
+FRAME_STACK_SUFFIXES: tuple[str, ...] = (".gif", ".tif", ".tiff")
+VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".avi", ".mov", ".mkv", ".webm")
+#: KITTI 16-bit depth PNGs store metres·256.
+DEPTH_PNG_SCALE = 256.0
+UINT16_MAX = 65535
+Device = Literal["auto", "cpu", "cuda"]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One image to predict: the output stem and the decoded RGB image."""
+
+    name: str
+    image: Image.Image
+
+
+@dataclass
+class PredictResult:
+    """What a run wrote (frame stems, in order) and what it could not read (input name -> reason)."""
+
+    written: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+
+    def summary(self) -> str:
+        """``"3 ok, 1 failed: bad.png"`` (or ``"3 ok, 0 failed"``)."""
+        line = f"{len(self.written)} ok, {len(self.failed)} failed"
+        return f"{line}: {', '.join(self.failed)}" if self.failed else line
+
+
+# --------------------------------------------------------------------------------------------------
+# Inputs
+# --------------------------------------------------------------------------------------------------
+
+
+def list_inputs(path: str | Path) -> list[Path]:
+    """The input files of ``path`` (an image, a multi-frame image, a video, or a folder of images).
+
+    Raises:
+        DataError: the path does not exist, a folder holds no images, the suffix is not supported, or
+            the input is a video and PyAV is not installed.
+    """
+    path = Path(path)
+    if path.is_dir():
+        files = sorted(p for p in path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
+            raise DataError(path, f"folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
+        return files
+    if not path.exists():
+        raise DataError(path, "input not found (expected an image, a folder of images or a video)")
+    suffix = path.suffix.lower()
+    if suffix in VIDEO_SUFFIXES and importlib.util.find_spec("av") is None:
+        raise DataError(path, "reading videos needs the optional PyAV package: pip install 'av>=14'")
+    if suffix not in (*IMAGE_SUFFIXES, *FRAME_STACK_SUFFIXES, *VIDEO_SUFFIXES):
+        supported = ", ".join((*IMAGE_SUFFIXES, *FRAME_STACK_SUFFIXES, *VIDEO_SUFFIXES))
+        raise DataError(path, f"unsupported input type {suffix or '(no suffix)'!r}; supported: {supported}")
+    return [path]
+
+
+def output_stems(files: Sequence[Path]) -> list[str]:
+    """Output stem of each input: its file stem, or ``<stem>_<ext>`` where stems collide (a.png, a.jpg)."""
+    stems = [p.stem for p in files]
+    return [p.stem if stems.count(p.stem) == 1 else f"{p.stem}_{p.suffix[1:].lower()}" for p in files]
+
+
+def _stack_frames(path: Path, stem: str) -> Iterator[Frame]:
+    """Frames of a GIF / TIFF; a single-frame file yields one frame named ``stem``."""
+    try:
+        with Image.open(path) as img:
+            count = getattr(img, "n_frames", 1)
+            for index, page in enumerate(ImageSequence.Iterator(img)):
+                yield Frame(stem if count == 1 else f"{stem}_{index:06d}", page.convert("RGB"))
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as err:
+        raise DataError(path, f"corrupt or truncated image ({err})") from None
+
+
+def _video_frames(path: Path, stem: str) -> Iterator[Frame]:
+    """Frames of the first video stream, decoded with PyAV (checked to be installed by list_inputs)."""
+    import av
+
+    try:
+        with av.open(str(path)) as container:
+            for index, frame in enumerate(container.decode(video=0)):
+                yield Frame(f"{stem}_{index:06d}", frame.to_image())
+    except (av.FFmpegError, OSError) as err:
+        raise DataError(path, f"cannot decode video ({err})") from None
+
+
+def iter_frames(path: Path, stem: str) -> Iterator[Frame]:
+    """The frames of one input file, decoded lazily (a video is never held in memory whole).
+
+    Raises:
+        DataError: the file cannot be decoded (possibly after some frames of a video were yielded).
+    """
+    suffix = path.suffix.lower()
+    if suffix in VIDEO_SUFFIXES:
+        yield from _video_frames(path, stem)
+    elif suffix in FRAME_STACK_SUFFIXES:
+        yield from _stack_frames(path, stem)
+    else:
+        yield Frame(stem, read_image(path))
+
+
+# --------------------------------------------------------------------------------------------------
+# Model
+# --------------------------------------------------------------------------------------------------
+
+
+@torch.inference_mode()
+def predict_disparity(net: nn.Module, images: Tensor, post_process: bool = False) -> Tensor:
+    """Left disparity of the finest scale: ``B,3,h,w`` images at the network size -> ``B,1,h,w``
+    (fraction of the width), optionally with monodepth's flip post-processing
+    (:func:`undemon.eval.depth.post_process_disparity`; one forward pass of a ``2B`` batch)."""
+    if not post_process:
+        return net(images)[0][:, :1]
+    both = net(torch.cat((images, images.flip(-1))))[0][:, 0]  # 2B,h,w
+    return post_process_disparity(both[: len(images)], both[len(images) :])[:, None]
+
+
+def resolve_device(device: str) -> torch.device:
+    """``auto`` -> CUDA when available, else CPU; ``cuda`` without a GPU is a ConfigError."""
+    if device not in ("auto", "cpu", "cuda"):
+        raise ConfigError("device", f"expected auto, cpu or cuda, got {device!r}")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("device", "cuda was requested but no CUDA device is available")
+    return torch.device(
+        "cuda" if device == "cuda" or (device == "auto" and torch.cuda.is_available()) else "cpu"
+    )
+
+
+def focal_fraction(train_fx: float, focal: float | None, calib: str | Path | None) -> Callable[[int], float]:
+    """A function ``W_input -> focal / W_input`` (the focal length as a fraction of the image width).
+
+    ``train_fx`` is the checkpoint's width-normalised ``fx``; see the module docstring for the order of
+    precedence. Raises ConfigError when both ``focal`` and ``calib`` are given or ``focal <= 0``, and
+    DataError for an unreadable calibration file.
+    """
+    if focal is not None and calib is not None:
+        raise ConfigError("focal", "give either focal or calib, not both")
+    if focal is not None:
+        if focal <= 0:
+            raise ConfigError("focal", f"must be positive (pixels at the input size), got {focal}")
+        return lambda width: focal / width
+    if calib is not None:
+        cam = load_cam_to_cam_calib(calib)
+        if cam.image_size is None:
+            return lambda width: cam.focal / width
+        calib_fraction = cam.focal / cam.image_size[1]
+        return lambda width: calib_fraction
+    return lambda width: train_fx
+
+
+# --------------------------------------------------------------------------------------------------
+# Outputs
+# --------------------------------------------------------------------------------------------------
+
+
+def depth_from_disparity(disp: np.ndarray, focal_over_width: float, baseline: float) -> np.ndarray:
+    """``H,W`` disparity (fraction of the width) -> ``H,W`` float32 depth in metres, 0 where invalid."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = focal_over_width * baseline / disp
+    return np.where(np.isfinite(depth) & (disp > 0), depth, 0.0).astype(np.float32)
+
+
+def depth_to_uint16(depth: np.ndarray) -> np.ndarray:
+    """KITTI 16-bit depth: ``round(depth·256)``; valid pixels are clipped to ``[1, 65535]`` so that none
+    reads as 0 (= invalid), and beyond 65535/256 ≈ 256 m saturate instead of wrapping around."""
+    encoded = np.clip(np.round(depth * DEPTH_PNG_SCALE), 1, UINT16_MAX)
+    return np.where(depth > 0, encoded, 0).astype(np.uint16)
+
+
+def _png_bytes(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    Image.fromarray(array).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def _npy_bytes(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, array.astype(np.float32))
+    return buffer.getvalue()
+
+
+def write_outputs(output: Path, stem: str, disp: np.ndarray, depth: np.ndarray, save_npy: bool) -> None:
+    """Write the colour disparity PNG, the 16-bit depth PNG and optionally both ``.npy`` (``H,W`` each).
+
+    Every file appears atomically (temp file + rename), so an interrupted run never leaves a truncated
+    output that looks complete.
+    """
+    save_png(output / f"{stem}_disp.png", colorize(torch.from_numpy(disp)))
+    write_atomic(output / f"{stem}_depth.png", _png_bytes(depth_to_uint16(depth)))
+    if save_npy:
+        write_atomic(output / f"{stem}_disp.npy", _npy_bytes(disp))
+        write_atomic(output / f"{stem}_depth.npy", _npy_bytes(depth))
+
+
+def predict_batch(
+    net: nn.Module, frames: Sequence[Frame], size: tuple[int, int], device: torch.device, post_process: bool
+) -> list[np.ndarray]:
+    """Left disparity of each frame at its own size: ``H_i,W_i`` float32 arrays (fraction of the width).
+
+    Every frame is resized to the network ``size = (h, w)`` with the training pipeline's area filter
+    (:func:`undemon.data.kitti.image_to_tensor`), so frames of any sizes share one batch; the prediction
+    is resized back bilinearly (``align_corners=False``: pixels are areas, as everywhere in the project).
+    The disparity is a fraction of the width, so its values need no rescaling.
+    """
+    images = torch.stack([image_to_tensor(frame.image, size) for frame in frames]).to(device)
+    disps = predict_disparity(net, images, post_process)  # B,1,h,w
+    out = []
+    for frame, disp in zip(frames, disps, strict=True):
+        full = F.interpolate(
+            disp[None], size=(frame.image.height, frame.image.width), mode="bilinear", align_corners=False
+        )
+        out.append(full[0, 0].float().cpu().numpy())
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Entry point
+# --------------------------------------------------------------------------------------------------
+
+
+def run(
+    ckpt_path: str | Path,
+    input: str | Path,
+    output: str | Path,
+    *,
+    batch_size: int = 4,
+    post_process: bool = False,
+    save_npy: bool = False,
+    focal: float | None = None,
+    calib: str | Path | None = None,
+    baseline: float | None = None,
+    device: Device = "auto",
+    progress: bool = True,
+) -> PredictResult:
+    """Predict every frame of ``input`` with the checkpoint's DispNet and write the outputs to ``output``.
+
+    Frames are resized to the network's training size (the training pipeline's area filter), batched by
+    ``batch_size`` whatever their native sizes, and the disparity is resized back to each input's size
+    (bilinear, ``align_corners=False``). See the module docstring for inputs, outputs and metric depth.
+
+    Raises:
+        ConfigError: invalid ``batch_size``, ``focal``, ``baseline`` or ``device``.
+        DataError: missing input path, unreadable checkpoint or calibration file. Unreadable *frames*
+            do not raise: they are logged and listed in the returned result.
+    """
+    if batch_size < 1:
+        raise ConfigError("batch_size", f"must be at least 1, got {batch_size}")
+    if baseline is not None and baseline <= 0:
+        raise ConfigError("baseline", f"must be positive (metres), got {baseline}")
+    torch_device = resolve_device(device)
+    files = list_inputs(input)
+    net, hparams = build_dispnet(ckpt_path)
+    net.to(torch_device)
+    size = (int(hparams["height"]), int(hparams["width"]))
+    camera = hparams["camera"]
+    to_fraction = focal_fraction(float(camera["fx"]), focal, calib)
+    stereo_baseline = float(camera["baseline"]) if baseline is None else baseline
+    output = Path(output)
+    output.mkdir(parents=True, exist_ok=True)
+
+    result = PredictResult()
+    pending: list[Frame] = []
+    # A folder's length is known; a video's frame count is not (rich then shows an indeterminate bar).
+    total = len(files) if all(p.suffix.lower() in IMAGE_SUFFIXES for p in files) else None
+    with Progress(disable=not progress) as bar:
+        task = bar.add_task("predicting", total=total)
+
+        def flush() -> None:
+            for frame, disp in zip(
+                pending, predict_batch(net, pending, size, torch_device, post_process), strict=True
+            ):
+                depth = depth_from_disparity(disp, to_fraction(frame.image.width), stereo_baseline)
+                write_outputs(output, frame.name, disp, depth, save_npy)
+                result.written.append(frame.name)
+                bar.advance(task)
+            pending.clear()
+
+        for path, stem in zip(files, output_stems(files), strict=True):
+            try:
+                for frame in iter_frames(path, stem):
+                    pending.append(frame)
+                    if len(pending) == batch_size:
+                        flush()
+            except DataError as err:
+                log.warning("skipped %s", err)
+                result.failed[path.name] = err.reason
+                if total is not None:
+                    bar.advance(task)
+        if pending:
+            flush()
+    return result
