@@ -464,7 +464,7 @@ def read_image_size(path: Path) -> tuple[int, int]:
     except FileNotFoundError:
         raise DataError(path, "image not found") from None
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as err:
-        raise DataError(path, f"corrupt image ({err})") from None
+        raise DataError(path, f"corrupt or truncated image ({err})") from None
 
 
 def read_image(path: str | Path) -> Image.Image:
