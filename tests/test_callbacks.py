@@ -60,9 +60,16 @@ class FakeUnDEMoN(pl.LightningModule):
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
         self._recon_losses(batch, "val")
+
+    # Depth metrics are logged at epoch end (as a torchmetrics compute() would be), which Lightning runs
+    # after the callbacks' epoch-end hooks: MetricTable must still see them.
+    def on_validation_epoch_end(self) -> None:
         self._log_metrics("val")
 
     def test_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        pass
+
+    def on_test_epoch_end(self) -> None:
         self._log_metrics("test")
 
     @torch.no_grad()
@@ -227,9 +234,12 @@ def test_grids_without_disnet_or_posenet_skip_those_rows() -> None:
     assert grids["left"].shape == (3, 4 * (H + 2) + 2, 2 * (W + 2) + 2)
     full = reconstruction_grids(FakeUnDEMoN().reconstruct(batch))
     assert full["left"].shape == (3, 6 * (H + 2) + 2, BATCH * (W + 2) + 2)
-    # Row 0 is the target itself; the rest are in [0, 1].
+    # Row 0 is the target itself; every row is in [0, 1], even an unbounded DISNet output.
     torch.testing.assert_close(full["left"][:, 2 : 2 + H, 2 : 2 + W], batch["left"][0])
-    assert 0.0 <= full["left"].min() and full["left"].max() <= 1.0
+    out = FakeUnDEMoN().reconstruct(batch)
+    out["dis_left"] = out["dis_left"] * 5 - 2
+    left = reconstruction_grids(out)["left"]
+    assert 0.0 <= left.min() and left.max() <= 1.0
 
 
 def test_image_grids_state_and_contract() -> None:

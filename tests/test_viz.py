@@ -9,7 +9,16 @@ import pytest
 import torch
 from PIL import Image
 
-from undemon.viz import _ANCHORS, CMAPS, colorize, error_map, make_grid, save_png, to_uint8
+from undemon.viz import (
+    _ANCHORS,
+    CMAPS,
+    colorize,
+    error_map,
+    make_grid,
+    per_sample_percentile,
+    save_png,
+    to_uint8,
+)
 
 
 @pytest.mark.parametrize("cmap", CMAPS)
@@ -39,12 +48,13 @@ def test_colorize_default_range_is_min_to_95th_percentile_per_sample() -> None:
     assert rgb.shape == (2, 3, 1, 101)
     # Each sample is normalised on its own, so a scaled copy looks identical.
     torch.testing.assert_close(rgb[0], rgb[1])
+    # Nearest rank: the 96th smallest of the 101 values is 95.
+    assert per_sample_percentile(base, 95.0).tolist() == [95.0]
     top = torch.tensor(_ANCHORS["magma"][-1])
-    vmax = torch.quantile(base.flatten(), 0.95)
     # Values below the 95th percentile are not crushed to black by the outlier, values above clip.
-    assert vmax < 100
+    torch.testing.assert_close(rgb[0, :, 0, 95], top)
     torch.testing.assert_close(rgb[0, :, 0, -1], top)
-    assert rgb[0, :, 0, 50].sum() > 0.5
+    assert rgb[0, :, 0, 50].sum() > 0.5 and not torch.allclose(rgb[0, :, 0, 94], top)
 
 
 def test_colorize_per_sample_tensor_bounds_and_constant_image() -> None:
@@ -63,6 +73,8 @@ def test_colorize_rejects_bad_input() -> None:
         colorize(torch.zeros(1, 3, 2, 2))
     with pytest.raises(ValueError, match="percentile"):
         colorize(torch.zeros(2, 2), percentile=101)
+    with pytest.raises(ValueError, match="B=2"):
+        colorize(torch.zeros(2, 1, 2, 2), vmax=torch.ones(3))
 
 
 def test_error_map_is_mean_absolute_difference_over_channels() -> None:

@@ -30,7 +30,7 @@ from torch import Tensor
 
 from undemon.cli.table import DEPTH_METRICS, markdown_table, write_atomic
 from undemon.errors import DataError
-from undemon.viz import colorize, error_map, make_grid
+from undemon.viz import colorize, error_map, make_grid, per_sample_percentile
 
 RECONSTRUCTION_CURVES: Final[dict[str, list[str]]] = {
     stage: [f"{stage}/recon_bis", f"{stage}/recon_dis", f"{stage}/recon_combined"]
@@ -130,6 +130,8 @@ def reconstruction_grids(
         target = out[f"target_{view}"]
         recons = [out[f"bis_{view}"]] + ([out[f"dis_{view}"]] if f"dis_{view}" in out else [])
         errors = [error_map(target, r) for r in recons]
+        # DISNet has no output activation: show its image clipped to [0, 1], but measure the raw error.
+        recons = [r.clamp(0.0, 1.0) for r in recons]
         grids[view] = make_grid(
             [
                 target,
@@ -150,7 +152,7 @@ def reconstruction_grids(
 def _colorize_shared(errors: Sequence[Tensor], cmap: str) -> list[Tensor]:
     """Colour-map ``B,1,H,W`` error maps with one range per sample, common to all maps."""
     # Concatenating along the width makes the per-sample percentile cover every map of that sample.
-    vmax = torch.quantile(torch.cat(list(errors), dim=3).flatten(1).float(), 0.95, dim=1)
+    vmax = per_sample_percentile(torch.cat(list(errors), dim=3), 95.0)
     return [colorize(e, vmin=0.0, vmax=vmax, cmap=cmap) for e in errors]
 
 

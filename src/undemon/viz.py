@@ -54,16 +54,29 @@ CMAPS: Final[tuple[str, ...]] = tuple(_ANCHORS)
 _Bound = float | Tensor | None
 
 
-def _per_sample_bound(bound: _Bound, flat: Tensor, default_quantile: float) -> Tensor:
+def per_sample_percentile(x: Tensor, percentile: float) -> Tensor:
+    """The ``percentile``-th percentile (nearest rank) of each sample of ``x: B,...``; returns ``B``.
+
+    Uses ``kthvalue`` rather than ``torch.quantile``, which refuses inputs above 2^24 elements (a batch
+    of full-resolution images).
+    """
+    flat = x.detach().reshape(x.shape[0], -1)
+    k = round(percentile / 100.0 * (flat.shape[1] - 1)) + 1
+    return flat.kthvalue(k, dim=1).values
+
+
+def _per_sample_bound(bound: _Bound, flat: Tensor, default_percentile: float) -> Tensor:
     """Resolve a colour-range bound to one value per sample, shape ``B,1``.
 
-    ``flat`` is ``B,N``. A ``None`` bound is the ``default_quantile`` of each sample, so every image of a
-    batch uses its own range (as monodepth2 does for its disparity images).
+    ``flat`` is ``B,N``. A ``None`` bound is the ``default_percentile`` of each sample, so every image of
+    a batch uses its own range (as monodepth2 does for its disparity images).
     """
     if bound is None:
-        return torch.quantile(flat, default_quantile, dim=1, keepdim=True)
-    value = torch.as_tensor(bound, dtype=flat.dtype, device=flat.device)
-    return value.reshape(-1, 1).expand(flat.shape[0], 1)
+        return per_sample_percentile(flat, default_percentile)[:, None]
+    value = torch.as_tensor(bound, dtype=flat.dtype, device=flat.device).reshape(-1, 1)
+    if value.shape[0] not in (1, flat.shape[0]):
+        raise ValueError(f"a colour-range bound needs 1 or B={flat.shape[0]} values, got {value.shape[0]}")
+    return value.expand(flat.shape[0], 1)
 
 
 def colorize(
@@ -80,8 +93,8 @@ def colorize(
         vmin: value mapped to the first colour: a float, a ``B`` tensor (one per sample) or ``None`` for
             each sample's minimum.
         vmax: value mapped to the last colour, same forms; ``None`` means each sample's ``percentile``-th
-            percentile. A robust maximum keeps a few extreme pixels (occlusion borders, near objects)
-            from pushing the rest of the image into the dark end of the map.
+            percentile (:func:`per_sample_percentile`). A robust maximum keeps a few extreme pixels
+            (occlusion borders, near objects) from pushing the rest of the image into the dark end.
         cmap: one of :data:`CMAPS`.
         percentile: used for ``vmax=None``, in [0, 100].
 
@@ -99,10 +112,10 @@ def colorize(
         raise ValueError(f"colorize expects B,1,H,W or H,W, got shape {tuple(x.shape)}")
 
     b, _, h, w = x.shape
-    # quantile needs a floating dtype; float32 is ample for display.
+    # float32 is ample for display and makes integer inputs work too.
     flat = x.detach().reshape(b, -1).float()
     lo = _per_sample_bound(vmin, flat, 0.0)
-    hi = _per_sample_bound(vmax, flat, percentile / 100.0)
+    hi = _per_sample_bound(vmax, flat, percentile)
     t = ((flat - lo) / (hi - lo).clamp_min(1e-12)).clamp(0.0, 1.0)
 
     table = torch.tensor(_ANCHORS[cmap], dtype=flat.dtype, device=flat.device)  # K,3
