@@ -195,3 +195,11 @@ def test_write_atomic_keeps_the_old_file_when_the_rename_fails(
         write_atomic(target, "new")
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["table.md"]  # the temp file is gone
+
+
+def test_a_job_without_metrics_is_named_in_a_warning(sweep: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    failed = sweep / "6"
+    (failed / ".hydra").mkdir(parents=True)
+    (failed / ".hydra" / "config.yaml").write_text("seed: 2\n")
+    assert main([str(sweep)]) == 0
+    assert f"warning: {failed}: no metrics.json" in capsys.readouterr().err

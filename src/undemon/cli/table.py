@@ -17,7 +17,8 @@ markdown and has an empty ``*_std`` field in the CSV.
 
 The table goes to stdout and to ``ablation_table.md`` / ``ablation_table.csv`` in ``SWEEP_DIR`` (or
 ``--out``). A malformed or incomplete ``metrics.json``, two runs with the same model and seed, or a
-folder without runs is an error that names the file; nothing is skipped silently.
+folder without runs is an error that names the file; nothing is skipped silently: a Hydra job folder
+without ``metrics.json`` (a failed or unfinished job) is named in a warning on stderr.
 
 This module also holds the table helpers shared with :class:`undemon.callbacks.MetricTable` (metric
 order and labels, markdown rendering, atomic writes); it only needs the standard library and
@@ -213,6 +214,14 @@ def find_runs(sweep_dir: Path) -> list[Run]:
     return runs
 
 
+def find_unfinished(sweep_dir: Path) -> list[Path]:
+    """Hydra job folders (they hold ``.hydra/config.yaml``) below ``sweep_dir`` without a
+    ``metrics.json``: jobs that failed or are still running. They cannot be in the table; the CLI
+    names them on stderr so a missing seed is never a surprise."""
+    jobs = sorted(p.parent.parent for p in sweep_dir.rglob(".hydra/config.yaml"))
+    return [job for job in jobs if not (job / "metrics.json").is_file()]
+
+
 # ------------------------------------------------------------------------------------------- the table
 
 
@@ -332,6 +341,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UndemonError as exc:
         print(f"undemon-table: error: {exc}", file=sys.stderr)
         return 2
+    for job in find_unfinished(args.sweep_dir):
+        print(
+            f"undemon-table: warning: {job}: no metrics.json (failed or unfinished run), not in the table",
+            file=sys.stderr,
+        )
     out_dir: Path = args.out if args.out is not None else args.sweep_dir
     rendered = {"md": render_markdown(rows), "csv": render_csv(rows)}
     formats = ("md", "csv") if args.format == "both" else (args.format,)
