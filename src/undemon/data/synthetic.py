@@ -33,7 +33,7 @@ Presets (native size H x W, supersampling ss x ss, LiDAR azimuth step / field of
 =============  ===========  ==  ===================================  ==========  =====  ============
 preset         H x W        ss  raw drives (frames)                  stereo      odom   LiDAR
 =============  ===========  ==  ===================================  ==========  =====  ============
-tiny           64 x 208     1   2 train/val (6, 6) + 1 test (5)       4 pairs     09:6   0.4° / 180°
+tiny           128 x 416    1   2 train/val (5, 5) + 1 test (4)       3 pairs     09:5   0.4° / 180°
 default        160 x 512    1   4 train/val (4 x 90) + 1 test (60)   20 pairs    00:60  0.2° / 360°
                                                                                  09:60
 bench_eigen    160 x 512    1   2 train/val (2 x 8) + 7 test (697)   4 pairs     09:6   0.2° / 360°
@@ -106,7 +106,7 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    "tiny": Preset(64, 208, 1, (6, 6), (5,), 3, 4, ((9, 6),), 0.4, 180.0, 1),
+    "tiny": Preset(128, 416, 1, (5, 5), (4,), 3, 3, ((9, 5),), 0.4, 180.0, 1),
     "default": Preset(160, 512, 1, (90, 90, 90, 90), (60,), 10, 20, ((0, 60), (9, 60)), 0.2, 360.0, 2),
     "bench_eigen": Preset(
         160, 512, 1, (8, 8), (100, 100, 100, 100, 100, 100, 97), 3, 4, ((9, 6),), 0.2, 360.0, 2
@@ -285,6 +285,18 @@ def make_drive(seed: int, world_id: int, n_frames: int) -> tuple[World, np.ndarr
     return world, camera_path(path_rng, world.road, n_frames, z_start)
 
 
+def sequence_world(seed: int, kind: str, index: int, n_frames: int) -> tuple[World, np.ndarray]:
+    """World and camera-0 poses ``T_world_cam0`` (n,4,4) behind a generated sequence, to re-render it.
+
+    ``kind`` is ``"raw"`` (index = position of the drive in the preset's train + test drives, 0-based),
+    ``"odometry"`` (index = sequence number) or ``"stereo"`` (index = pair number, n_frames = 1).
+    """
+    offsets = {"raw": _RAW, "odometry": _ODOMETRY, "stereo": _STEREO}
+    if kind not in offsets:
+        raise ValueError(f"kind must be one of {', '.join(offsets)}, got {kind!r}")
+    return make_drive(seed, offsets[kind] + index, n_frames)
+
+
 def render_frame(
     world: World, pose: np.ndarray, rig: Rig, supersample: int = 1
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -322,11 +334,11 @@ class _Frame:
 
 def _render_stereo(world: World, pose0: np.ndarray, rig: Rig, ss: int, rng: np.random.Generator) -> _Frame:
     """Render cameras 2 and 3 of camera-0 pose ``pose0`` (4x4) with per-frame exposure jitter."""
-    exposure = float(np.exp(rng.normal(0.0, 0.04)))
+    exposure = float(np.exp(rng.normal(0.0, 0.02)))
     views = []
     for cam in (2, 3):
         rgb, depth = render_frame(world, pose0 @ rig.cam_to_cam0(cam), rig, ss)
-        views.append((_sensor(rgb, exposure * float(np.exp(rng.normal(0.0, 0.01))), rng), depth))
+        views.append((_sensor(rgb, exposure * float(np.exp(rng.normal(0.0, 0.005))), rng), depth))
     return _Frame(views[0][0], views[1][0], views[0][1], views[1][1])
 
 
