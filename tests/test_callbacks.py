@@ -275,10 +275,18 @@ def test_metric_table_appends_to_an_existing_csv_and_checks_it(tmp_path: Path) -
     MetricTable(filename="t", output_dir=tmp_path / "run").on_validation_end(
         _fake_trainer(tmp_path, metrics, 20), pl.LightningModule()
     )
+    table.on_test_end(
+        _fake_trainer(tmp_path, {f"test/{k}": 0.5 for k in METRIC_KEYS}, 20), pl.LightningModule()
+    )
     lines = (tmp_path / "run/t.csv").read_text().splitlines()
     assert lines[0] == "stage,epoch,step," + ",".join(METRIC_KEYS)
-    assert [line.split(",")[2] for line in lines[1:]] == ["10", "20"]
-    assert len((tmp_path / "run/t.md").read_text().splitlines()) == 4
+    assert [line.split(",")[:3:2] for line in lines[1:]] == [["val", "10"], ["val", "20"], ["test", "20"]]
+    # Resumed from the step-10 checkpoint after the step-20 validation: step 20 is validated again.
+    table.on_validation_end(_fake_trainer(tmp_path, {**metrics, "val/a3": 0.25}, 20), pl.LightningModule())
+    lines = (tmp_path / "run/t.csv").read_text().splitlines()
+    assert [line.split(",")[:3:2] for line in lines[1:]] == [["val", "10"], ["test", "20"], ["val", "20"]]
+    assert lines[-1].endswith(",0.25")
+    assert len((tmp_path / "run/t.md").read_text().splitlines()) == 2 + 3
     assert not list((tmp_path / "run").glob(".*"))  # no temp files left behind
 
     (tmp_path / "run/t.csv").write_text("epoch,loss\n")

@@ -285,8 +285,9 @@ class MetricTable(pl.Callback):
     It runs in ``on_validation_end`` / ``on_test_end``, not in ``on_*_epoch_end``: Lightning calls the
     callbacks' epoch-end hook before the LightningModule's, so metrics the model logs in its own
     epoch-end hook would not be in ``callback_metrics`` yet. The CSV is the only state: a resumed run
-    in the same folder keeps appending to it. Sanity-check validations are not recorded; if a metric is
-    missing the row is skipped with a warning.
+    in the same folder keeps appending to it, and a validation row replaces the ``val`` rows at or after
+    its step (left by the earlier run after its last checkpoint). Sanity-check validations are not
+    recorded; if a metric is missing the row is skipped with a warning.
 
     Args:
         filename: file stem of the CSV and markdown files.
@@ -326,7 +327,12 @@ class MetricTable(pl.Callback):
         row = [stage, str(trainer.current_epoch), str(trainer.global_step), *(f"{v:.10g}" for v in values)]
 
         csv_path, md_path = self.paths(trainer)
-        rows = [*self._read_rows(csv_path), row]
+        rows = self._read_rows(csv_path)
+        if stage == "val":
+            # Rows at or after this step were written by a run that went on past its last checkpoint
+            # before it stopped; the resumed run redoes those validations.
+            rows = [r for r in rows if r[0] != "val" or int(r[2]) < trainer.global_step]
+        rows.append(row)
         buffer = io.StringIO()
         csv.writer(buffer, lineterminator="\n").writerows([self.columns, *rows])
         write_atomic(csv_path, buffer.getvalue())
