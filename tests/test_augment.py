@@ -64,7 +64,7 @@ def test_swap_flip_keeps_disparity_convention() -> None:
     texture = torch.rand(1, 3, H, W + d, generator=torch.Generator().manual_seed(2))
     batch = make_batch(1)
     batch["left"], batch["right"] = texture[..., :W], texture[..., d:]
-    out = only().apply(batch, params(1, flip=True))
+    out = only().apply_params(batch, params(1, flip=True))
     # After the swap-flip the new pair has the same positive disparity: new_left(x) = new_right(x - d).
     torch.testing.assert_close(out["left"][..., d:], out["right"][..., : W - d], rtol=0, atol=0)
     torch.testing.assert_close(out["left"], batch["right"].flip(-1))
@@ -86,7 +86,7 @@ def test_crop_intrinsics_project_points_onto_their_content() -> None:
     batch = make_batch(1)
     batch["left"] = ramp.clone()
     box = (5, 3, 15, 10)  # x0, y0, cw, ch
-    out = only().apply(batch, params(1, crop=box))
+    out = only().apply_params(batch, params(1, crop=box))
     K, K_crop = batch["K"][0].double(), out["K"][0].double()
     assert K_crop[0, 0].item() == pytest.approx(20.0 * W / 15)
     assert K_crop[0, 2].item() == pytest.approx((11.0 - 5 + 0.5) * W / 15 - 0.5)
@@ -102,7 +102,7 @@ def test_crop_intrinsics_project_points_onto_their_content() -> None:
 
 def test_colour_formula_with_fixed_factors() -> None:
     batch = make_batch(2)
-    out = only().apply(batch, params(2, color=(1.1, 1.3, (0.9, 1.0, 1.15))))
+    out = only().apply_params(batch, params(2, color=(1.1, 1.3, (0.9, 1.0, 1.15))))
     scale = torch.tensor([0.9, 1.0, 1.15]).view(1, 3, 1, 1)
     torch.testing.assert_close(out["left"], (batch["left"] ** 1.1 * 1.3 * scale).clamp(0, 1))
     torch.testing.assert_close(out["sources"], (batch["sources"] ** 1.1 * 1.3 * scale[:, None]).clamp(0, 1))

@@ -19,7 +19,7 @@ from undemon.data.stereo_folder import StereoFolderDataset
 from undemon.errors import ConfigError, DataError
 from undemon.eval.depth import generate_depth_map
 
-H, W = 64, 128  # network size; the tiny world's native size is 64 x 208
+H, W = 64, 128  # network size (the tiny world's native size is read from its calibration)
 
 
 def module(world: Path, mode: str = "raw", **overrides) -> KittiDataModule:
@@ -65,18 +65,24 @@ def test_raw_mode_batches_match_the_design(tiny_dataset: Path) -> None:
     }
     assert train["left"].dtype == torch.float32 and 0 <= train["left"].min() and train["left"].max() <= 1
     assert train["K"].dtype == torch.float32 and train["index"].dtype == torch.int64
-    # K = the date's P_rect_02 intrinsics rescaled from 64 x 208 to 64 x 128.
+    # K = the date's P_rect_02 intrinsics rescaled from the native size to H x W.
     entry = parse_split_file(tiny_dataset / "raw/splits/train_files.txt")[int(train["index"][0])]
     calib = load_raw_calib(tiny_dataset / "raw" / entry.folder.split("/")[0])
-    fx, cx, cy = calib.P_rect_02[0, 0], calib.P_rect_02[0, 2], calib.P_rect_02[1, 2]
-    sx = W / 208
-    expected = [[fx * sx, 0, (cx + 0.5) * sx - 0.5], [0, calib.P_rect_02[1, 1], cy], [0, 0, 1]]
+    native = calib.image_size
+    fx, fy, cx, cy = (
+        calib.P_rect_02[0, 0],
+        calib.P_rect_02[1, 1],
+        calib.P_rect_02[0, 2],
+        calib.P_rect_02[1, 2],
+    )
+    sx, sy = W / native[1], H / native[0]
+    expected = [[fx * sx, 0, (cx + 0.5) * sx - 0.5], [0, fy * sy, (cy + 0.5) * sy - 0.5], [0, 0, 1]]
     torch.testing.assert_close(train["K"][0], torch.tensor(expected, dtype=torch.float32))
     assert train["baseline"][0].item() == pytest.approx(0.54, abs=1e-6)
-    assert train["native_size"][0].tolist() == [64, 208]
+    assert train["native_size"][0].tolist() == list(native)
 
     val = next(iter(dm.val_dataloader()))
-    assert [tuple(d.shape) for d in val["gt_depth"]] == [(64, 208), (64, 208)]
+    assert [tuple(d.shape) for d in val["gt_depth"]] == [native, native]
     assert val["gt_focal"].shape == (2,) and val["gt_focal"][0].item() == pytest.approx(fx)
     assert all(d.max() > 0 for d in val["gt_depth"])
 
@@ -104,7 +110,8 @@ def test_stereo2015_mode(tiny_dataset: Path) -> None:
     dm.setup("test")
     batch = next(iter(dm.test_dataloader()))
     assert batch["left"].shape == (2, 3, H, W) and "sources" not in batch
-    assert [tuple(d.shape) for d in batch["gt_disp"]] == [(64, 208), (64, 208)]
+    native = tuple(batch["native_size"][0].tolist())
+    assert [tuple(d.shape) for d in batch["gt_disp"]] == [native, native]
     disp, depth = batch["gt_disp"][0], batch["gt_depth"][0]
     valid = disp > 0
     torch.testing.assert_close(depth[valid], batch["gt_focal"][0] * batch["baseline"][0] / disp[valid])
@@ -112,7 +119,7 @@ def test_stereo2015_mode(tiny_dataset: Path) -> None:
 
 def test_odometry_mode_gt_poses(tiny_dataset: Path, tmp_path: Path) -> None:
     split = tmp_path / "snippets.txt"
-    split.write_text("9 1 l\n9 4 l\n")
+    split.write_text("9 1 l\n9 2 l\n")  # the tiny sequence 09 has at least 4 frames
     dm = module(tiny_dataset, "odometry", test_split=str(split))
     dm.setup("test")
     batch = next(iter(dm.test_dataloader()))
@@ -166,11 +173,12 @@ def test_camera_info(tiny_dataset: Path) -> None:
     dm = module(tiny_dataset)
     info = dm.camera_info()
     calib = load_raw_calib(tiny_dataset / "raw/2011_09_26")
-    assert info["fx"] == pytest.approx(calib.P_rect_02[0, 0] / 208)
-    assert info["fy"] == pytest.approx(calib.P_rect_02[1, 1] / 64)
-    assert info["cx"] == pytest.approx((calib.P_rect_02[0, 2] + 0.5) / 208)
+    h, w = calib.image_size
+    assert info["fx"] == pytest.approx(calib.P_rect_02[0, 0] / w)
+    assert info["fy"] == pytest.approx(calib.P_rect_02[1, 1] / h)
+    assert info["cx"] == pytest.approx((calib.P_rect_02[0, 2] + 0.5) / w)
     assert info["baseline"] == pytest.approx(0.54, abs=1e-6) and (info["height"], info["width"]) == (H, W)
-    expected = scale_intrinsics(calib.K, (64, 208), (128, 256))
+    expected = scale_intrinsics(calib.K, (h, w), (128, 256))
     torch.testing.assert_close(
         intrinsics_from_camera_info(info, 128, 256), torch.tensor(expected, dtype=torch.float32)
     )

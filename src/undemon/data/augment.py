@@ -158,9 +158,9 @@ class Augmenter(nn.Module):
             return dict(batch)
         height, width = batch["left"].shape[-2:]
         params = self.sample_params(batch["left"].shape[0], height, width, generator)
-        return self.apply(batch, params)
+        return self.apply_params(batch, params)
 
-    def apply(self, batch: dict[str, Any], params: AugmentParams) -> dict[str, Any]:
+    def apply_params(self, batch: dict[str, Any], params: AugmentParams) -> dict[str, Any]:
         """Apply given draws (deterministic). Shapes as in :meth:`forward`."""
         for key in _GT_KEYS:
             if key in batch:

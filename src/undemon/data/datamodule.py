@@ -36,7 +36,7 @@ from typing import Any
 
 import lightning.pytorch as pl
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader
 
 from undemon.data.augment import AugmentConfig, Augmenter
 from undemon.data.kitti import (
@@ -58,6 +58,8 @@ SIZE_MULTIPLE = 32
 #: Sub-folder of the synthetic world read by each mode.
 SYNTHETIC_SUBDIRS = {"raw": "raw", "stereo2015": "stereo_2015", "odometry": "odometry"}
 PKG_PREFIX = "pkg://"
+#: What :meth:`KittiDataModule.build_dataset` returns: every one has ``__len__`` and ``camera(index)``.
+SplitDataset = KittiStereoDataset | StereoFolderDataset
 
 
 @dataclass
@@ -139,17 +141,15 @@ class DataConfig:
                 raise ConfigError(
                     f"{prefix}.{key}", f"a positive multiple of {SIZE_MULTIPLE} expected, got {value}"
                 )
+        # Odometry snippets may be longer (SfMLearner's 5-frame pose evaluation); depth modes use <= 3.
+        allowed = "1, 2 or an odd number" if self.mode == "odometry" else "1, 2 or 3"
         for key in ("num_frames", "test_num_frames"):
             value = getattr(self, key)
             if value is None and key == "test_num_frames":
                 continue
-            allowed = "1, 2 or an odd number" if self.mode == "odometry" else "1, 2 or 3"
-            ok = (
-                isinstance(value, int)
-                and value >= 1
-                and (value <= 3 or (self.mode == "odometry" and value % 2))
-            )
-            if not ok:
+            valid = isinstance(value, int) and value >= 1
+            valid = valid and (value <= 3 or (self.mode == "odometry" and value % 2 == 1))
+            if not valid:
                 raise ConfigError(f"{prefix}.{key}", f"{allowed} expected in {self.mode} mode, got {value}")
         if self.image_ext not in (*IMAGE_EXTS, "auto"):
             raise ConfigError(
@@ -221,7 +221,7 @@ class KittiDataModule(pl.LightningDataModule):
         self.config = config if isinstance(config, DataConfig) else DataConfig.from_dict(config)
         self.config.validate()
         self.augmenter = Augmenter(self.config.augment)
-        self.datasets: dict[str, Dataset] = {}
+        self.datasets: dict[str, SplitDataset] = {}
         self._aug_generator: torch.Generator | None = None
 
     # ---- data preparation --------------------------------------------------------------------------
@@ -247,7 +247,7 @@ class KittiDataModule(pl.LightningDataModule):
         path = Path(value)
         return path if path.is_absolute() else cfg.dataset_root / path
 
-    def build_dataset(self, stage: str) -> Dataset | None:
+    def build_dataset(self, stage: str) -> SplitDataset | None:
         """The dataset of ``stage`` (``train``/``val``/``test``), or ``None`` when the stage has no split."""
         cfg = self.config
         split = self.split_path(stage)
@@ -285,13 +285,14 @@ class KittiDataModule(pl.LightningDataModule):
         """Build the datasets a Lightning stage (``fit``/``validate``/``test``/``predict``) needs."""
         if not self.config.dataset_root.is_dir():
             raise ConfigError("data.root", f"{self.config.dataset_root} does not exist")
-        wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
-        for name in wanted.get(stage, ("train", "val", "test")) if stage else ("train", "val", "test"):
+        needed = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
+        for name in needed.get(stage or "", ("train", "val", "test")):
             if name in self.datasets:
                 continue
             dataset = self.build_dataset(name)
             if dataset is None:
-                if name == "train" or stage in ("test", "predict"):
+                # Only validation may be absent (Lightning then skips it); training/testing need a split.
+                if name != "val":
                     raise ConfigError(
                         f"data.{name}_split", f"{self.config.mode} mode has no default {name} split"
                     )
@@ -366,7 +367,7 @@ class KittiDataModule(pl.LightningDataModule):
         """
         if "train" not in self.datasets:
             self.setup("fit")
-        K, _, baseline = self.datasets["train"].camera(0)  # type: ignore[attr-defined]
+        K, _, baseline = self.datasets["train"].camera(0)
         h, w = self.config.height, self.config.width
         return {
             "fx": float(K[0, 0]) / w,

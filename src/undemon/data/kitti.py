@@ -22,6 +22,7 @@ Conventions
 from __future__ import annotations
 
 import re
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -479,7 +480,8 @@ def read_image(path: str | Path) -> Image.Image:
 def image_to_tensor(img: Image.Image, size: tuple[int, int] | None = None) -> Tensor:
     """``3,H,W`` float32 in [0, 1], resized to ``size = (H, W)`` with PIL's BOX (area) filter.
 
-    BOX averages the source pixels under each output pixel, like the AREA resize monodepth trained with.
+    BOX averages the source pixels under each output pixel, like the AREA resize monodepth trained with
+    (when enlarging, BOX degenerates to nearest neighbour: pick a network size no larger than the data).
     """
     if size is not None and (img.height, img.width) != tuple(size):
         img = img.resize((size[1], size[0]), Image.Resampling.BOX)
@@ -546,7 +548,7 @@ def source_offsets(num_frames: int) -> tuple[int, ...]:
     raise ValueError(f"num_frames must be 1, 2 or odd, got {num_frames}")
 
 
-class KittiStereoDataset(Dataset):
+class KittiStereoDataset(Dataset, ABC):
     """Shared logic of the KITTI datasets: one split line -> a stereo pair (+ temporal snippet).
 
     A sample is a dict of tensors (see ``docs/design.md``), at network resolution ``(H, W)``:
@@ -594,16 +596,17 @@ class KittiStereoDataset(Dataset):
 
     # ---- hooks for the concrete layouts -----------------------------------------------------------
 
+    @abstractmethod
     def image_stem(self, entry: SplitEntry, cam: int, offset: int) -> Path:
         """Path without extension of camera ``cam``'s image at frame ``entry.frame + offset``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def calib_key(self, entry: SplitEntry) -> str:
-        """Entries with the same key share a calibration (cached)."""
-        raise NotImplementedError
+        """Entries with the same key share a calibration (read once, cached)."""
 
+    @abstractmethod
     def load_calib(self, entry: SplitEntry) -> RawCalib:
-        raise NotImplementedError
+        """Read the calibration of ``entry`` from disk."""
 
     def ground_truth(
         self, entry: SplitEntry, calib: RawCalib, native_size: tuple[int, int]
@@ -614,6 +617,7 @@ class KittiStereoDataset(Dataset):
     # ---- shared logic ------------------------------------------------------------------------------
 
     def calib(self, entry: SplitEntry) -> RawCalib:
+        """The (cached) calibration of ``entry``."""
         key = self.calib_key(entry)
         if key not in self._calibs:
             self._calibs[key] = self.load_calib(entry)
@@ -822,9 +826,9 @@ class KittiStereo2015Dataset(KittiStereoDataset):
     def ground_truth(
         self, entry: SplitEntry, calib: RawCalib, native_size: tuple[int, int]
     ) -> dict[str, Tensor]:
-        path = self.root / entry.folder / "disp_noc_0" / f"{entry.frame:06d}_10.png"
         if entry.cam != 2:
             raise DataError(self.split_file, "KITTI 2015 GT exists for the left image only", line=entry.line)
+        path = self.root / entry.folder / "disp_noc_0" / f"{entry.frame:06d}_10.png"
         disp = _gt_tensor(read_uint16_png(path), path, native_size, mirror=False)
         focal = calib.focal
         depth = torch.where(disp > 0, focal * calib.baseline / disp.clamp_min(1e-6), torch.zeros_like(disp))
