@@ -15,12 +15,12 @@ Per-image median scaling (monodepth2/SfMLearner, for monocular models) is an opt
 from __future__ import annotations
 
 import hashlib
-import io
 import os
 import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 import torch
@@ -432,12 +432,15 @@ def ground_truth_depth(source: GtLocation, gt_mode: str = "lidar_x") -> np.ndarr
     raise ValueError(f"gt_mode must be one of {GT_MODES}, got {gt_mode!r}")
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
+def atomic_write(path: str | Path, write: Callable[[BinaryIO], object]) -> None:
+    """Write a file through ``write(handle)`` into a temporary sibling, then rename it into place, so a
+    crash never leaves a partial file under ``path`` (the rename is atomic on one file system)."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
+            write(handle)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -453,9 +456,7 @@ def save_gt_depths(path: str | Path, depths: Sequence[np.ndarray]) -> None:
     ragged = np.empty(len(depths), dtype=object)
     for i, depth in enumerate(depths):
         ragged[i] = np.asarray(depth, dtype=np.float32)
-    buffer = io.BytesIO()
-    np.savez_compressed(buffer, data=ragged)
-    _atomic_write_bytes(Path(path), buffer.getvalue())
+    atomic_write(path, lambda handle: np.savez_compressed(handle, data=ragged))
 
 
 def load_gt_depths(path: str | Path) -> list[np.ndarray]:

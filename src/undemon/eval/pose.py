@@ -20,8 +20,6 @@ inverse poses; :func:`window_snippet` and :func:`steps_from_windows` convert.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -30,7 +28,7 @@ import torch
 from PIL import Image, ImageDraw
 from torch import Tensor
 
-from undemon.eval.depth import PerImageMetric
+from undemon.eval.depth import PerImageMetric, atomic_write
 
 ArrayLike = Tensor | np.ndarray
 
@@ -216,19 +214,6 @@ class PoseMetrics(PerImageMetric):
 # --------------------------------------------------------------------------------------------------
 
 
-def _atomic_write_text(path: str | Path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def rotation_to_quaternion(rotation: ArrayLike) -> tuple[float, float, float, float]:
     """Unit quaternion ``(qx, qy, qz, qw)``, ``qw >= 0``, of one ``[3, 3]`` rotation.
 
@@ -269,14 +254,14 @@ def write_tum_trajectory(path: str | Path, timestamps: Sequence[float] | ArrayLi
         )
         for stamp, pose in zip(stamps, p, strict=True)
     ]
-    _atomic_write_text(path, "\n".join(lines) + "\n")
+    atomic_write(path, lambda handle: handle.write(("\n".join(lines) + "\n").encode()))
 
 
 def write_kitti_trajectory(path: str | Path, poses: ArrayLike) -> None:
     """KITTI odometry file: the top 3x4 of each pose ``[N, 4, 4]``, 12 numbers row-major per line."""
     p = _f64(poses)
     lines = [" ".join(f"{v:.9e}" for v in pose[:3, :].flatten().tolist()) for pose in p]
-    _atomic_write_text(path, "\n".join(lines) + "\n")
+    atomic_write(path, lambda handle: handle.write(("\n".join(lines) + "\n").encode()))
 
 
 def _nice_step(span: float, ticks: int = 5) -> float:
@@ -342,13 +327,4 @@ def plot_trajectory_png(
         y = legend_y + 16 * row
         draw.line((legend_x, y + 6, legend_x + 25, y + 6), fill=colour, width=2)
         draw.text((legend_x + 32, y), label, fill="black")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        image.save(tmp, format="PNG")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda handle: image.save(handle, format="PNG"))

@@ -1,0 +1,39 @@
+"""Evaluate a checkpoint: ``python eval.py ckpt_path=PATH [data=kitti_eigen data.root=DIR] [eval=...]``.
+
+A thin Hydra shim over :func:`undemon.eval.runner.run_from_config` (conf/eval.yaml lists the options).
+Errors the project raises on purpose (a missing or unsafe checkpoint, bad data, a config that cannot
+work) are printed as one ``error: ...`` line with exit status 1 and no traceback; no output file is
+written then.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+# paths.root_dir defaults to this folder (conf/paths/default.yaml), wherever the command runs from.
+os.environ.setdefault("UNDEMON_ROOT", str(Path(__file__).resolve().parent))
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from undemon.errors import UndemonError
+from undemon.eval.runner import run_from_config
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="eval")
+def main(cfg: DictConfig) -> None:
+    output_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        report = run_from_config(OmegaConf.to_container(cfg, resolve=True), output_dir)  # type: ignore[arg-type]
+    except UndemonError as err:
+        print(f"error: {err}", file=sys.stderr, flush=True)
+        sys.exit(1)
+    print((output_dir / "metrics.md").read_text())
+    print(f"{report['protocol']}: results in {output_dir}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,683 @@
+"""Evaluate trained networks on a split, following one published protocol, and write the results.
+
+No Hydra in here: :func:`evaluate` takes the networks, the dataset root, the split file and an
+:class:`EvalSettings`; ``eval.py`` builds those from its config. Three protocols:
+
+* ``eigen`` (KITTI raw, e.g. the 697 Eigen test images): GT from the Velodyne scans (cached per split) or
+  the dense depth maps; DispNet's finest left disparity → depth with the calibration's focal and baseline
+  → :class:`~undemon.eval.depth.DepthMetrics`;
+* ``kitti_stereo`` (KITTI 2015 ``training``): ``disp_noc_0`` GT → :class:`~undemon.eval.stereo.StereoMetrics`;
+* ``odometry``: PoseNet on every n-frame window of each sequence → snippet ATE / RE
+  (:class:`~undemon.eval.pose.PoseMetrics`) and the chained full trajectory.
+
+Files written into ``output_dir`` (each atomically, and only once every number has been computed, so a
+failing run leaves none of them): ``eval_metrics.json`` (metrics, counts, split file, data root, every
+setting), ``per_image.csv`` (``per_snippet.csv`` for odometry), ``metrics.md`` (our row under the
+paper's), ``disparities.npy`` (+ ``disparities_pp.npy``) with ``save_predictions``; for odometry
+``trajectory_<seq>_{pred,gt}.{tum,kitti}.txt`` and ``trajectory_<seq>.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import pickle
+import time
+import zipfile
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+from torch.utils.data import DataLoader, Dataset
+
+from undemon.data.kitti import (
+    KittiRawDataset,
+    KittiStereo2015Dataset,
+    SplitEntry,
+    collate,
+    load_image,
+    parse_split_file,
+    read_poses,
+    resolve_image,
+    source_offsets,
+)
+from undemon.errors import ConfigError, DataError
+from undemon.eval.depth import (
+    CROPS,
+    GT_MODES,
+    METRIC_NAMES,
+    DepthMetrics,
+    GtLocation,
+    atomic_write,
+    cached_gt_depths,
+    disparity_to_depth_at_gt,
+    ground_truth_depth,
+    gt_cache_path,
+    post_process_disparity,
+)
+from undemon.eval.pose import (
+    POSE_METRIC_NAMES,
+    PoseMetrics,
+    chain_steps,
+    plot_trajectory_png,
+    snippet_poses,
+    steps_from_windows,
+    window_snippet,
+    write_kitti_trajectory,
+    write_tum_trajectory,
+)
+from undemon.eval.published import DEPTH_COLUMNS, STEREO_COLUMNS, markdown_table, published_rows
+from undemon.eval.stereo import MD1_STEREO_BASELINE, STEREO_METRIC_NAMES, StereoMetrics
+from undemon.geometry import pose_vec_to_mat
+
+PROTOCOLS: tuple[str, ...] = ("eigen", "kitti_stereo", "odometry")
+
+
+@dataclass
+class EvalSettings:
+    """Protocol settings (the ``eval`` config group). Defaults = the paper's MD1 protocol.
+
+    Attributes:
+        protocol: ``eigen`` | ``kitti_stereo`` | ``odometry``.
+        crop: Eigen-split crop, ``garg`` (published tables) | ``eigen`` | ``none``.
+        min_depth, max_depth: depth range (``max_depth=50`` for the "cap 50 m" rows).
+        gt: Eigen-split GT, ``lidar_x`` (the protocol: LiDAR-x depth) | ``camera_z`` | ``dense``.
+        median_scaling: per-image median scaling (monocular models only; off for UnDEMoN).
+        post_process: MD1 flip post-processing of the disparity at model resolution.
+        save_predictions: write ``disparities.npy`` (and ``disparities_pp.npy``).
+        snippet_length: odometry snippet length (3 as the paper's Table 3, 5 as SfMLearner/monodepth2).
+        stereo_baseline: KITTI-2015 baseline in metres (MD1: 0.54); ``None`` = each image's calibration.
+        batch_size, num_workers: model-pass loader.
+        device: ``auto`` (CUDA when available) | ``cpu`` | ``cuda``.
+        gt_cache_dir: where the Eigen GT is cached per split (``None``: computed, not cached).
+        method: label of our row in the markdown table.
+    """
+
+    protocol: str = "eigen"
+    crop: str = "garg"
+    min_depth: float = 1e-3
+    max_depth: float = 80.0
+    gt: str = "lidar_x"
+    median_scaling: bool = False
+    post_process: bool = False
+    save_predictions: bool = False
+    snippet_length: int = 3
+    stereo_baseline: float | None = MD1_STEREO_BASELINE
+    batch_size: int = 8
+    num_workers: int = 0
+    device: str = "auto"
+    gt_cache_dir: str | None = None
+    method: str = "ours"
+
+    def validate(self, prefix: str = "eval") -> None:
+        """Raise :class:`ConfigError` naming the first setting that cannot work."""
+        choices = {"protocol": PROTOCOLS, "crop": CROPS, "gt": GT_MODES, "device": ("auto", "cpu", "cuda")}
+        for key, allowed in choices.items():
+            if getattr(self, key) not in allowed:
+                raise ConfigError(f"{prefix}.{key}", f"expected one of {allowed}, got {getattr(self, key)!r}")
+        if not 0 < self.min_depth < self.max_depth:
+            raise ConfigError(f"{prefix}.max_depth", f"need 0 < min_depth < max_depth, got {self.max_depth}")
+        if self.snippet_length < 2:
+            raise ConfigError(f"{prefix}.snippet_length", f"at least 2 frames, got {self.snippet_length}")
+        if self.stereo_baseline is not None and self.stereo_baseline <= 0:
+            raise ConfigError(
+                f"{prefix}.stereo_baseline", f"positive metres or null, got {self.stereo_baseline}"
+            )
+        for key in ("batch_size", "num_workers"):
+            if getattr(self, key) < (1 if key == "batch_size" else 0):
+                raise ConfigError(f"{prefix}.{key}", f"got {getattr(self, key)}")
+
+
+# --------------------------------------------------------------------------------------------------
+# Checkpoints
+# --------------------------------------------------------------------------------------------------
+
+
+def load_nets_from_checkpoint(
+    path: str | Path, need_posenet: bool = False
+) -> tuple[nn.Module, nn.Module | None, dict[str, Any]]:
+    """``(dispnet, posenet or None, hyper_parameters)`` from a Lightning checkpoint of ``UnDEMoN``.
+
+    Loaded with ``weights_only=True`` (a checkpoint may come from anyone: only tensors and plain
+    containers are accepted). The nets are rebuilt by ``UnDEMoN(**hyper_parameters)``, so the
+    architecture arguments are whatever training stored, and the weights are loaded strictly.
+
+    Raises:
+        DataError: missing/unreadable/unsafe file, missing hyperparameters, weights that do not fit, or
+            ``need_posenet`` for a run without PoseNet.
+    """
+    from undemon.model import UnDEMoN  # the LightningModule pulls in the losses; only needed here
+
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "checkpoint not found")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else "unsupported object"
+        raise DataError(path, f"refused (weights_only=True): {first}") from None
+    except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as err:
+        raise DataError(path, f"not a readable PyTorch checkpoint ({err})") from None
+    if not isinstance(checkpoint, Mapping) or not isinstance(checkpoint.get("state_dict"), Mapping):
+        raise DataError(path, "no 'state_dict' (expected a Lightning checkpoint of undemon.model.UnDEMoN)")
+    hparams = checkpoint.get("hyper_parameters")
+    if not isinstance(hparams, Mapping):
+        raise DataError(
+            path, "no 'hyper_parameters' (expected a Lightning checkpoint of undemon.model.UnDEMoN)"
+        )
+    try:
+        module = UnDEMoN(**hparams)
+    except (TypeError, ValueError, ConfigError) as err:
+        raise DataError(path, f"hyper_parameters do not build an UnDEMoN model: {err}") from None
+    try:
+        module.load_state_dict(checkpoint["state_dict"], strict=True)
+    except RuntimeError as err:
+        raise DataError(path, f"weights do not fit the model: {str(err).splitlines()[0]}") from None
+    posenet = getattr(module, "posenet", None)
+    if need_posenet and posenet is None:
+        raise DataError(
+            path, "no PoseNet in this checkpoint (a model=d or d_dis run): cannot evaluate odometry"
+        )
+    return module.dispnet.eval(), posenet.eval() if posenet is not None else None, dict(hparams)
+
+
+# --------------------------------------------------------------------------------------------------
+# Model pass
+# --------------------------------------------------------------------------------------------------
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("eval.device", "cuda requested but no CUDA device is available")
+    return torch.device(name)
+
+
+@torch.no_grad()
+def predict_disparities(
+    dispnet: nn.Module, loader: DataLoader, device: torch.device, post_process: bool
+) -> tuple[Tensor, Tensor | None, list[dict[str, Any]]]:
+    """Finest-scale left disparities ``[N, H, W]`` (fraction of width, model resolution) in split order.
+
+    Returns ``(raw, post-processed or None, per-sample extras)``; extras keep each batch's non-image keys
+    (focal, baseline, GT tensors) for the metrics, indexed like the disparities.
+    """
+    dispnet = dispnet.to(device).eval()
+    raw: dict[int, Tensor] = {}
+    processed: dict[int, Tensor] = {}
+    extras: dict[int, dict[str, Any]] = {}
+    for batch in loader:
+        left = batch["left"].to(device)
+        disp = dispnet(left)[0][:, 0]
+        if post_process:
+            # The flipped image's *left* disparity, flipped back inside post_process_disparity.
+            pp = post_process_disparity(disp, dispnet(left.flip(-1))[0][:, 0])
+        for i, index in enumerate(batch["index"].tolist()):
+            raw[index] = disp[i].cpu()
+            if post_process:
+                processed[index] = pp[i].cpu()
+            extras[index] = {k: v[i] for k, v in batch.items() if k not in ("left", "right")}
+    order = sorted(raw)
+    return (
+        torch.stack([raw[i] for i in order]),
+        torch.stack([processed[i] for i in order]) if post_process else None,
+        [extras[i] for i in order],
+    )
+
+
+def _loader(dataset: Dataset, settings: EvalSettings) -> DataLoader:
+    return DataLoader(
+        dataset,
+        batch_size=settings.batch_size,
+        shuffle=False,
+        num_workers=settings.num_workers,
+        collate_fn=collate,
+    )
+
+
+# --------------------------------------------------------------------------------------------------
+# Odometry windows
+# --------------------------------------------------------------------------------------------------
+
+
+class OdometryWindows(Dataset):
+    """Every n-frame window ``k … k+n-1`` of one odometry sequence at network resolution.
+
+    Item k = ``{"images": [n, 3, H, W]`` in time order, ``"index": k}``.
+    """
+
+    def __init__(
+        self, root: Path, sequence: str, frames: Sequence[int], n: int, size: tuple[int, int], ext: str
+    ):
+        self.paths = [
+            resolve_image(root / "sequences" / sequence / "image_2" / f"{f:06d}", ext) for f in frames
+        ]  # type: ignore[arg-type]
+        self.n = n
+        self.size = size
+
+    def __len__(self) -> int:
+        return len(self.paths) - self.n + 1
+
+    def __getitem__(self, k: int) -> dict[str, Tensor]:
+        images = torch.stack([load_image(p, self.size) for p in self.paths[k : k + self.n]])
+        return {"images": images, "index": torch.tensor(k)}
+
+
+def sequence_frames(entries: Sequence[SplitEntry], num_poses: int, path: Path) -> dict[str, list[int]]:
+    """Frames to evaluate per sequence: the listed range, plus the frame after it when it has a pose.
+
+    monodepth2's odometry lists name pairs ``(i, i+1)`` and stop one before the last pose (1590 lines for
+    the 1591 frames of sequence 09); a list naming every frame is read as it is.
+    """
+    listed: dict[str, list[int]] = {}
+    for entry in entries:
+        listed.setdefault(entry.folder, []).append(entry.frame)
+    frames = {}
+    for sequence, values in listed.items():
+        first, last = min(values), max(values)
+        if sorted(values) != list(range(first, last + 1)):
+            raise DataError(path, f"sequence {sequence}: the listed frames must be consecutive")
+        frames[sequence] = list(range(first, min(last + 1, num_poses - 1) + 1))
+    return frames
+
+
+@torch.no_grad()
+def predict_windows(posenet: nn.Module, windows: OdometryWindows, settings: EvalSettings) -> list[Tensor]:
+    """Per window ``[n, 4, 4]``: ``T_{target→frame i}`` (identity at the target), from PoseNet.
+
+    PoseNet input = ``[target, source_1, …]`` with the sources in :func:`source_offsets` order, output
+    i = pose vector of ``T_{target→source_i}`` (docs/design.md).
+    """
+    device = _device(settings.device)
+    posenet = posenet.to(device).eval()
+    offsets = source_offsets(windows.n)
+    target = -min(offsets)
+    out: list[Tensor] = []
+    loader = DataLoader(windows, batch_size=settings.batch_size, num_workers=settings.num_workers)
+    for batch in loader:
+        images = batch["images"].to(device)  # B, n, 3, H, W
+        inputs = torch.cat([images[:, target]] + [images[:, target + o] for o in offsets], dim=1)
+        mats = pose_vec_to_mat(posenet(inputs).double()).cpu()  # B, n-1, 4, 4
+        for b in range(mats.shape[0]):
+            to_frame = torch.eye(4, dtype=torch.float64).repeat(windows.n, 1, 1)
+            for j, o in enumerate(offsets):
+                to_frame[target + o] = mats[b, j]
+            out.append(to_frame)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Output files
+# --------------------------------------------------------------------------------------------------
+
+#: A deferred output file: called with its final path once every number has been computed.
+Writer = Callable[[Path], None]
+
+
+def _bytes_writer(data: bytes) -> Writer:
+    return lambda path: atomic_write(path, lambda handle: handle.write(data))
+
+
+def _csv_writer(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> Writer:
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return _bytes_writer(text.getvalue().encode())
+
+
+def _npy_writer(array: Tensor) -> Writer:
+    data = array.numpy().astype(np.float32)
+    return lambda path: atomic_write(path, lambda handle: np.save(handle, data))
+
+
+def _numbers(values: Mapping[str, Tensor | float]) -> dict[str, float]:
+    return {k: float(v) for k, v in values.items()}
+
+
+@dataclass
+class _Result:
+    """What a protocol computed: metrics, counts, table rows (ours) and files to write."""
+
+    metrics: dict[str, float]
+    counts: dict[str, int]
+    rows: list[dict[str, Any]]
+    published: Sequence[Any]
+    columns: Sequence[str]
+    files: dict[str, Writer]
+
+
+def _timestamps(path: Path, count: int) -> np.ndarray:
+    """``times.txt`` (one float per frame), or ``i / 10`` s (KITTI's 10 Hz) when the file is missing."""
+    if not path.is_file():
+        return np.arange(count) / 10.0
+    try:
+        stamps = np.array([float(line) for line in path.read_text().split()])
+    except ValueError as err:
+        raise DataError(path, f"expected one number per line ({err})") from None
+    if len(stamps) < count:
+        raise DataError(path, f"{len(stamps)} timestamps for {count} poses")
+    return stamps
+
+
+# --------------------------------------------------------------------------------------------------
+# The three protocols
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Job:
+    """The inputs every protocol needs."""
+
+    root: Path
+    split_file: Path
+    entries: list[SplitEntry]
+    size: tuple[int, int]
+    image_ext: str
+    settings: EvalSettings
+    timing: dict[str, float]
+
+
+def _prediction_files(raw: Tensor, processed: Tensor | None, settings: EvalSettings) -> dict[str, Writer]:
+    if not settings.save_predictions:
+        return {}
+    files = {"disparities.npy": _npy_writer(raw)}
+    if processed is not None:
+        files["disparities_pp.npy"] = _npy_writer(processed)
+    return files
+
+
+def _eval_eigen(dispnet: nn.Module, job: _Job) -> _Result:
+    settings = job.settings
+    started = time.perf_counter()
+    locations = [GtLocation.from_entry(job.root, entry) for entry in job.entries]
+    if settings.gt_cache_dir is not None:
+        cache = gt_cache_path(settings.gt_cache_dir, job.split_file, job.root, settings.gt)
+        gts = cached_gt_depths(locations, cache, settings.gt)
+    else:
+        gts = [ground_truth_depth(location, settings.gt) for location in locations]
+    job.timing["ground_truth"] = time.perf_counter() - started
+
+    dataset = KittiRawDataset(job.root, job.split_file, *job.size, image_ext=job.image_ext)  # type: ignore[arg-type]
+    dataset.check_files()
+    started = time.perf_counter()
+    raw, processed, extras = predict_disparities(
+        dispnet, _loader(dataset, settings), _device(settings.device), settings.post_process
+    )
+    job.timing["model_pass"] = time.perf_counter() - started
+
+    started = time.perf_counter()
+    metric = DepthMetrics(
+        settings.crop, settings.min_depth, settings.max_depth, settings.median_scaling, keep_per_image=True
+    )
+    disps = processed if processed is not None else raw
+    for i, (disp, gt, extra) in enumerate(zip(disps, gts, extras, strict=True)):
+        gt_depth = torch.from_numpy(gt)
+        focal, baseline = float(extra["native_focal"]), float(extra["baseline"])
+        depth = disparity_to_depth_at_gt(disp, (gt_depth.shape[0], gt_depth.shape[1]), focal, baseline)
+        metric.update([depth], [gt_depth], index=[i])
+    metrics = _numbers(metric.compute())
+    job.timing["evaluation"] = time.perf_counter() - started
+
+    rows = metric.per_image()
+    for row, entry in zip(rows, job.entries, strict=True):
+        row.update(folder=entry.folder, frame=entry.frame)
+    files = {"per_image.csv": _csv_writer(rows, ["index", "folder", "frame", *METRIC_NAMES])}
+    files.update(_prediction_files(raw, processed, settings))
+    return _Result(
+        metrics,
+        metric.counts(),
+        [{"method": settings.method, "supervision": "MS", **metrics}],
+        published_rows("eigen", settings.max_depth),
+        DEPTH_COLUMNS,
+        files,
+    )
+
+
+def _eval_stereo(dispnet: nn.Module, job: _Job) -> _Result:
+    settings = job.settings
+    dataset = KittiStereo2015Dataset(
+        job.root, job.split_file, *job.size, image_ext=job.image_ext, with_gt=True
+    )  # type: ignore[arg-type]
+    dataset.check_files()
+    started = time.perf_counter()
+    raw, processed, extras = predict_disparities(
+        dispnet, _loader(dataset, settings), _device(settings.device), settings.post_process
+    )
+    job.timing["model_pass"] = time.perf_counter() - started
+
+    started = time.perf_counter()
+    metric = StereoMetrics(settings.min_depth, settings.max_depth, keep_per_image=True)
+    disps = processed if processed is not None else raw
+    for i, (disp, extra) in enumerate(zip(disps, extras, strict=True)):
+        baseline = (
+            settings.stereo_baseline if settings.stereo_baseline is not None else float(extra["baseline"])
+        )
+        metric.update(
+            [disp], [extra["gt_disp"]], focal=float(extra["gt_focal"]), baseline=baseline, index=[i]
+        )
+    metrics = _numbers(metric.compute())
+    job.timing["evaluation"] = time.perf_counter() - started
+
+    rows = metric.per_image()
+    for row, entry in zip(rows, job.entries, strict=True):
+        row["image"] = f"{entry.frame:06d}_10"
+    files = {"per_image.csv": _csv_writer(rows, ["index", "image", *STEREO_METRIC_NAMES])}
+    files.update(_prediction_files(raw, processed, settings))
+    return _Result(
+        metrics,
+        metric.counts(),
+        [{"method": settings.method, "supervision": "MS", **metrics}],
+        published_rows("kitti_stereo"),
+        STEREO_COLUMNS,
+        files,
+    )
+
+
+def _eval_odometry(posenet: nn.Module, job: _Job) -> _Result:
+    settings, length = job.settings, job.settings.snippet_length
+    num_frames = int(posenet.num_frames)
+    target = -min(source_offsets(num_frames))
+    metric = PoseMetrics(keep_per_image=True)
+    snippet_info: list[dict[str, Any]] = []
+    metric_row: dict[str, Any] = {"method": f"{settings.method} (metric)", "supervision": "MS"}
+    aligned_row: dict[str, Any] = {"method": f"{settings.method} (scale-aligned)", "supervision": "MS"}
+    files: dict[str, Writer] = {}
+    job.timing["model_pass"] = 0.0
+    by_sequence: dict[str, list[SplitEntry]] = {}
+    for entry in job.entries:
+        by_sequence.setdefault(entry.folder, []).append(entry)
+    for sequence, entries in sorted(by_sequence.items()):
+        poses = read_poses(job.root / "poses" / f"{sequence}.txt")
+        frames = sequence_frames(entries, len(poses), job.split_file)[sequence]
+        if len(frames) < max(num_frames, length):
+            raise DataError(
+                job.split_file, f"sequence {sequence}: {len(frames)} frames, fewer than one snippet"
+            )
+        gt = snippet_poses(poses[frames[0] :], 0, len(frames))  # GT in the first evaluated frame
+
+        started = time.perf_counter()
+        windows = predict_windows(
+            posenet,
+            OdometryWindows(job.root, sequence, frames, num_frames, job.size, job.image_ext),
+            settings,
+        )
+        job.timing["model_pass"] += time.perf_counter() - started
+        trajectory = chain_steps(steps_from_windows(windows, target))
+        starts = range(len(frames) - length + 1)
+        if length == num_frames:
+            # SfMLearner: each snippet is one network pass, not a chain of passes.
+            pred_snippets = torch.stack([window_snippet(w) for w in windows])
+        else:
+            pred_snippets = torch.stack([snippet_poses(trajectory, s, length) for s in starts])
+        gt_snippets = torch.stack([snippet_poses(gt, s, length) for s in starts])
+        per_sequence = PoseMetrics()
+        per_sequence.update(gt_snippets, pred_snippets)
+        values = _numbers(per_sequence.compute())
+        metric_row.update({f"{sequence}/t_ate": values["ate_metric"], f"{sequence}/r_ate": values["re"]})
+        aligned_row.update({f"{sequence}/t_ate": values["ate_aligned"], f"{sequence}/r_ate": values["re"]})
+        metric.update(gt_snippets, pred_snippets, index=[len(snippet_info) + s for s in starts])
+        snippet_info += [{"sequence": sequence, "start_frame": frames[s]} for s in starts]
+
+        stamps = _timestamps(job.root / "sequences" / sequence / "times.txt", len(poses))[frames]
+        name = f"trajectory_{sequence}"
+        files[f"{name}_pred.tum.txt"] = lambda p, t=trajectory, s=stamps: write_tum_trajectory(p, s, t)
+        files[f"{name}_gt.tum.txt"] = lambda p, t=gt, s=stamps: write_tum_trajectory(p, s, t)
+        files[f"{name}_pred.kitti.txt"] = lambda p, t=trajectory: write_kitti_trajectory(p, t)
+        files[f"{name}_gt.kitti.txt"] = lambda p, t=gt: write_kitti_trajectory(p, t)
+        title = f"sequence {sequence}: ground truth vs chained prediction"
+        files[f"{name}.png"] = lambda p, g=gt, t=trajectory, q=title: plot_trajectory_png(
+            p, g[:, :3, 3], t[:, :3, 3], q
+        )
+
+    rows = metric.per_image()
+    for row, info in zip(rows, snippet_info, strict=True):
+        row.update(info)
+    files["per_snippet.csv"] = _csv_writer(rows, ["index", "sequence", "start_frame", *POSE_METRIC_NAMES])
+    published = published_rows("odometry")
+    columns = list(
+        dict.fromkeys([k for row in published for k in row.values] + [k for k in metric_row if "/" in k])
+    )
+    return _Result(
+        _numbers(metric.compute()), metric.counts(), [metric_row, aligned_row], published, columns, files
+    )
+
+
+def evaluate(
+    dispnet: nn.Module | None,
+    dataset_root: str | Path,
+    split_file: str | Path,
+    settings: EvalSettings,
+    output_dir: str | Path,
+    *,
+    posenet: nn.Module | None = None,
+    size: tuple[int, int] = (256, 512),
+    image_ext: str = "auto",
+    info: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Run the model pass and the protocol's metrics, then write the result files into ``output_dir``.
+
+    Args:
+        dispnet: the depth network (``eigen``/``kitti_stereo``).
+        dataset_root: the folder the split's lines are relative to (KITTI raw root, the KITTI 2015 root
+            holding ``training/``, the odometry root holding ``sequences/`` and ``poses/``).
+        split_file: the split list (monodepth2, monodepth or odometry format).
+        settings: the protocol settings.
+        output_dir: where the files go (created).
+        posenet: the pose network (``odometry``).
+        size: network input ``(H, W)`` (the checkpoint's).
+        image_ext: ``png`` | ``jpg`` | ``auto``.
+        info: extra provenance for ``eval_metrics.json`` (e.g. the checkpoint path, the data config).
+
+    Returns:
+        The content of ``eval_metrics.json``.
+
+    Raises:
+        DataError / ConfigError: bad input, named by file or key; no file is written then.
+    """
+    settings.validate()
+    root, split_file = Path(dataset_root), Path(split_file)
+    net = posenet if settings.protocol == "odometry" else dispnet
+    if net is None:
+        needed = "PoseNet" if settings.protocol == "odometry" else "DispNet"
+        raise ConfigError("eval.protocol", f"{settings.protocol} needs a {needed}")
+    job = _Job(root, split_file, parse_split_file(split_file), size, image_ext, settings, {})
+    runners = {"eigen": _eval_eigen, "kitti_stereo": _eval_stereo, "odometry": _eval_odometry}
+    result = runners[settings.protocol](net, job)
+
+    report: dict[str, Any] = {
+        "protocol": settings.protocol,
+        "metrics": result.metrics,
+        "counts": result.counts,
+        "split_file": str(split_file.resolve()),
+        "data_root": str(root.resolve()),
+        "num_split_lines": len(job.entries),
+        "model_size": list(size),
+        "settings": asdict(settings),
+        **({"info": dict(info)} if info else {}),
+        "timing_s": job.timing,
+    }
+    if settings.protocol == "odometry":
+        report["table"] = result.rows
+    title = f"# {settings.protocol} evaluation: {len(job.entries)} lines of {split_file.name}\n\n"
+    table = title + markdown_table(result.rows, published=result.published, columns=result.columns)
+    files = {
+        **result.files,
+        "metrics.md": _bytes_writer(table.encode()),
+        "eval_metrics.json": _bytes_writer((json.dumps(report, indent=2) + "\n").encode()),
+    }
+    output_dir = Path(output_dir)
+    for name, write in files.items():
+        write(output_dir / name)
+    return report
+
+
+# --------------------------------------------------------------------------------------------------
+# From a plain config (eval.py)
+# --------------------------------------------------------------------------------------------------
+
+#: The data mode each protocol reads.
+PROTOCOL_MODES: dict[str, str] = {"eigen": "raw", "kitti_stereo": "stereo2015", "odometry": "odometry"}
+
+
+def settings_from_dict(values: Mapping[str, Any], prefix: str = "eval") -> EvalSettings:
+    """:class:`EvalSettings` from a mapping; an unknown key is a :class:`ConfigError` naming it."""
+    known = {f for f in EvalSettings.__dataclass_fields__}
+    for key in values:
+        if key not in known:
+            raise ConfigError(f"{prefix}.{key}", f"unknown setting (known: {sorted(known)})")
+    settings = EvalSettings(**values)
+    settings.validate(prefix)
+    return settings
+
+
+def run_from_config(cfg: Mapping[str, Any], output_dir: str | Path) -> dict[str, Any]:
+    """``eval.py``'s job on a resolved plain config: ``ckpt_path``, ``data`` (a ``DataConfig`` mapping),
+    ``eval`` (:class:`EvalSettings`) and optionally ``split`` (a split file overriding the data's test
+    split).
+
+    The data mode follows the protocol: the synthetic world has all three datasets, so ``data=synthetic``
+    switches to the protocol's mode; real data must already be in that mode (``data=kitti_stereo`` for
+    ``eval=kitti_stereo``).
+    """
+    from undemon.data.datamodule import DataConfig, KittiDataModule
+
+    settings = settings_from_dict(cfg["eval"])
+    data = DataConfig.from_dict(cfg["data"])
+    mode = PROTOCOL_MODES[settings.protocol]
+    if data.synthetic is not None:
+        data.mode = mode
+    elif data.mode != mode:
+        raise ConfigError(
+            "data.mode", f"eval.protocol={settings.protocol} reads {mode} data, but data.mode={data.mode}"
+        )
+    checkpoint = Path(cfg["ckpt_path"])
+    dispnet, posenet, hparams = load_nets_from_checkpoint(
+        checkpoint, need_posenet=settings.protocol == "odometry"
+    )
+    data.height, data.width = int(hparams["height"]), int(hparams["width"])
+    datamodule = KittiDataModule(data)
+    datamodule.prepare_data()
+    split = cfg.get("split") or datamodule.split_path("test")
+    if split is None and data.synthetic is not None and mode == "odometry":
+        split = data.dataset_root / "test_files_09.txt"  # the synthetic world's odometry test list
+    if split is None:
+        raise ConfigError("split", f"{mode} data has no default test split: set split=<split file>")
+    info = {"checkpoint": str(checkpoint.resolve()), "data": cfg["data"], "hyper_parameters": hparams}
+    return evaluate(
+        dispnet,
+        data.dataset_root,
+        split,
+        settings,
+        output_dir,
+        posenet=posenet,
+        size=(data.height, data.width),
+        image_ext=data.image_ext,
+        info=info,
+    )

@@ -1,0 +1,238 @@
+"""End to end: ground truth fed back through ``evaluate`` on the tiny synthetic world, and ``eval.py``."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from undemon.data.kitti import load_raw_calib, parse_split_file, read_poses, read_uint16_png
+from undemon.errors import ConfigError, DataError
+from undemon.eval.runner import EvalSettings, evaluate, run_from_config
+from undemon.geometry import mat_to_pose_vec
+
+# The tiny world is 128 x 416. 64 x 192 is a ~2.2x downsample like KITTI's 375 x 1242 at 256 x 512;
+# 128 x 384 a mild one.
+MODEL_SIZE = (64, 192)
+MILD_SIZE = (128, 384)
+
+
+class DisparityOracle(nn.Module):
+    """A "DispNet" that returns given disparities ``[N, H, W]`` in call order (the loader keeps split
+    order), as the finest scale with left = right channel."""
+
+    def __init__(self, disparities: Tensor) -> None:
+        super().__init__()
+        self.disparities = disparities
+        self.served = 0
+
+    def forward(self, x: Tensor) -> tuple[Tensor]:
+        batch = self.disparities[self.served : self.served + x.shape[0]]
+        self.served += x.shape[0]
+        return (torch.stack([batch, batch], dim=1),)
+
+
+class PoseOracle(nn.Module):
+    """A 3-frame "PoseNet" returning the exact ``T_{target→source}`` of consecutive windows (t-1, t+1)."""
+
+    num_frames = 3
+
+    def __init__(self, poses: np.ndarray) -> None:
+        super().__init__()
+        self.poses = torch.as_tensor(poses, dtype=torch.float64)
+        self.next_target = 1
+
+    def forward(self, x: Tensor) -> Tensor:
+        out = []
+        for _ in range(x.shape[0]):
+            t = self.next_target
+            rel = [torch.linalg.solve(self.poses[s], self.poses[t]) for s in (t - 1, t + 1)]
+            out.append(mat_to_pose_vec(torch.stack(rel)))
+            self.next_target += 1
+        return torch.stack(out).float()
+
+
+def to_model_resolution(disp_fraction: np.ndarray, size: tuple[int, int] = MODEL_SIZE) -> Tensor:
+    maps = torch.from_numpy(disp_fraction)[None, None]
+    return F.interpolate(maps, size=size, mode="bilinear", align_corners=False)[0, 0]
+
+
+def dense_gt_disparities(raw: Path) -> Tensor:
+    """``[N, h, w]`` disparity (fraction of width) from each test frame's dense GT depth: d = f·B/(z·W);
+    the sky (no depth, at infinity) gets disparity 0."""
+    out = []
+    for entry in parse_split_file(raw / "splits" / "test_files.txt"):
+        calib = load_raw_calib(raw / entry.folder.split("/")[0])
+        depth = read_uint16_png(
+            raw / entry.folder / "proj_depth/groundtruth/image_02" / f"{entry.frame:010d}.png"
+        )
+        disp = (
+            np.where(depth > 0, calib.focal * calib.baseline / np.maximum(depth, 1e-6), 0.0) / depth.shape[1]
+        )
+        out.append(to_model_resolution(disp.astype(np.float32)))
+    return torch.stack(out)
+
+
+def test_gt_disparity_through_the_eigen_evaluation(tiny_dataset: Path, tmp_path: Path) -> None:
+    raw = tiny_dataset / "raw"
+    split = raw / "splits" / "test_files.txt"
+    disparities = dense_gt_disparities(raw)
+    results = {}
+    for gt in ("dense", "camera_z", "lidar_x"):
+        settings = EvalSettings(gt=gt, save_predictions=True, gt_cache_dir=str(tmp_path / "cache"))
+        report = evaluate(DisparityOracle(disparities), raw, split, settings, tmp_path / gt, size=MODEL_SIZE)
+        results[gt] = report["metrics"]["abs_rel"]
+    # Same depth maps as the prediction came from: only the resize to 64x192 and back remains.
+    assert results["dense"] < 0.01
+    # Camera-z LiDAR GT: on 64x208 images a point sits up to half a pixel off its pixel centre, which on the
+    # road (depth changing fast with the row) is a few % of depth; at native resolution this floor alone is
+    # abs rel 0.014. KITTI-sized images (and the 160x512 presets) are well under 0.01.
+    assert results["camera_z"] < 0.025
+    # The protocol's LiDAR-x GT is ~0.27 m further away than the camera: a few % more.
+    assert results["lidar_x"] > results["camera_z"] + 0.01
+
+    out = tmp_path / "lidar_x"
+    saved = np.load(out / "disparities.npy")
+    assert saved.shape == (len(disparities), *MODEL_SIZE) and saved.dtype == np.float32
+    np.testing.assert_array_equal(saved, disparities.numpy())  # split order, model resolution
+    report = json.loads((out / "eval_metrics.json").read_text())
+    assert report["split_file"] == str(split.resolve()) and report["data_root"] == str(raw.resolve())
+    assert report["settings"]["gt"] == "lidar_x" and report["settings"]["crop"] == "garg"
+    with open(out / "per_image.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [int(r["frame"]) for r in rows] == [e.frame for e in parse_split_file(split)]
+    assert "UnDEMoN 2.0" in (out / "metrics.md").read_text()
+
+
+def test_gt_disparity_through_the_stereo_evaluation(tiny_dataset: Path, tmp_path: Path) -> None:
+    root = tiny_dataset / "stereo_2015"
+    split = root / "test_files.txt"
+    disparities = []
+    for entry in parse_split_file(split):
+        # disp_occ_0 has every surface pixel; evaluated against the non-occluded disp_noc_0 (protocol).
+        occ = read_uint16_png(root / "training" / "disp_occ_0" / f"{entry.frame:06d}_10.png")
+        disparities.append(to_model_resolution(occ / occ.shape[1], MILD_SIZE))
+    settings = EvalSettings(protocol="kitti_stereo")
+    oracle = DisparityOracle(torch.stack(disparities))
+    report = evaluate(oracle, root, split, settings, tmp_path, size=MILD_SIZE)
+    # Only the bilinear resize to model resolution and back blurs depth edges: a few bad pixels there
+    # (about 1.6 % at the 2.2x downsample of MODEL_SIZE, where the pixels next to each edge go wrong).
+    assert report["metrics"]["d1_all"] < 1.0
+    assert report["counts"] == {"num_images": len(disparities), "num_skipped": 0}
+
+
+@pytest.mark.parametrize("snippet_length", [3, 5])
+def test_gt_poses_through_the_odometry_evaluation(
+    tiny_dataset: Path, tmp_path: Path, snippet_length: int
+) -> None:
+    root = tiny_dataset / "odometry"
+    poses = read_poses(root / "poses" / "09.txt")
+    settings = EvalSettings(protocol="odometry", snippet_length=snippet_length, batch_size=2)
+    report = evaluate(
+        None, root, root / "test_files_09.txt", settings, tmp_path, posenet=PoseOracle(poses), size=MODEL_SIZE
+    )
+    metrics = report["metrics"]
+    assert metrics["ate_aligned"] < 1e-5 and metrics["ate_metric"] < 1e-5 and metrics["re"] < 1e-5
+    assert report["counts"]["num_images"] == len(poses) - snippet_length + 1
+    # The chained trajectory is the GT one, in the first frame.
+    gt_in_first = np.linalg.solve(poses[0], poses)
+    np.testing.assert_allclose(read_poses(tmp_path / "trajectory_09_pred.kitti.txt"), gt_in_first, atol=1e-5)
+    assert (tmp_path / "trajectory_09.png").is_file() and (tmp_path / "trajectory_09_gt.tum.txt").is_file()
+
+
+# --------------------------------------------------------------------------------------------------
+# eval.py
+# --------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A checkpoint in the layout train.py writes (Lightning: state_dict + plain hyper_parameters)."""
+    from undemon.model import UnDEMoN
+
+    torch.manual_seed(0)
+    model = UnDEMoN(
+        model={"name": "d", "nets": ["dispnet"]}, height=MODEL_SIZE[0], width=MODEL_SIZE[1], num_frames=1
+    )
+    path = tmp_path_factory.mktemp("ckpt") / "last.ckpt"
+    torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams)}, path)
+    return path
+
+
+def run_eval(repo_root: Path, *overrides: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, str(repo_root / "eval.py"), *overrides],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=repo_root,
+    )
+
+
+OUR_FILES = ("eval_metrics.json", "per_image.csv", "metrics.md", "disparities.npy")
+
+
+@pytest.mark.slow
+def test_eval_cli_writes_the_results(
+    repo_root: Path, tiny_dataset: Path, checkpoint: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    done = run_eval(
+        repo_root,
+        f"ckpt_path={checkpoint}",
+        f"data.root={tiny_dataset}",
+        "data.synthetic.preset=tiny",
+        f"paths.data_dir={tmp_path / 'data'}",
+        f"hydra.run.dir={out}",
+        "eval.save_predictions=true",
+        "eval.num_workers=0",
+    )
+    assert done.returncode == 0, done.stderr
+    for name in OUR_FILES:
+        assert (out / name).is_file(), name
+    num_test = len(parse_split_file(tiny_dataset / "raw" / "splits" / "test_files.txt"))
+    assert np.load(out / "disparities.npy").shape == (num_test, *MODEL_SIZE)
+    report = json.loads((out / "eval_metrics.json").read_text())
+    assert report["info"]["checkpoint"] == str(checkpoint.resolve())
+    assert set(report["metrics"]) == {"abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"}
+    assert "| ours | MS | this run |" in done.stdout
+
+
+@pytest.mark.slow
+def test_eval_cli_bad_checkpoint_is_one_line(repo_root: Path, tiny_dataset: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    missing = tmp_path / "nope.ckpt"
+    done = run_eval(
+        repo_root,
+        f"ckpt_path={missing}",
+        f"data.root={tiny_dataset}",
+        "data.synthetic.preset=tiny",
+        f"hydra.run.dir={out}",
+    )
+    assert done.returncode == 1
+    assert done.stderr.strip() == f"error: {missing}: checkpoint not found"
+    assert not any((out / name).exists() for name in OUR_FILES)
+
+
+def test_bad_checkpoint_writes_nothing(tiny_dataset: Path, tmp_path: Path) -> None:
+    config = {
+        "ckpt_path": str(tmp_path / "nope.ckpt"),
+        "data": {"root": str(tiny_dataset), "synthetic": {"preset": "tiny", "seed": 0}},
+        "eval": {"gt_cache_dir": str(tmp_path / "cache")},
+    }
+    with pytest.raises(DataError, match=r"nope\.ckpt: checkpoint not found"):
+        run_from_config(config, tmp_path / "out")
+    assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
+
+
+def test_unknown_eval_setting_names_the_key(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"eval\.max_dpeth"):
+        run_from_config({"ckpt_path": "x", "data": {}, "eval": {"max_dpeth": 50}}, tmp_path)
