@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
+import importlib.machinery
 import importlib.util
 import subprocess
 import sys
+import types
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -208,6 +212,46 @@ def test_missing_input_and_missing_video_backend_are_clear(
             run(ckpt_d[0], tmp_path / "drive.mp4", tmp_path / "out")
 
 
+class FakeAv(types.ModuleType):
+    """The slice of PyAV that predict uses (``av.open(path).decode(video=0)`` -> frames with
+    ``to_image()``, ``av.FFmpegError``), decoding ``frames`` and then failing if ``broken``."""
+
+    class FFmpegError(Exception):
+        pass
+
+    def __init__(self, frames: list[Image.Image], broken: bool) -> None:
+        super().__init__("av")
+        self.__spec__ = importlib.machinery.ModuleSpec("av", None)
+        self.frames, self.broken = frames, broken
+
+    @contextlib.contextmanager
+    def open(self, path: str) -> Iterator[types.SimpleNamespace]:
+        def decode(video: int) -> Iterator[types.SimpleNamespace]:
+            assert video == 0
+            for frame in self.frames:
+                yield types.SimpleNamespace(to_image=lambda f=frame: f)
+            if self.broken:
+                raise self.FFmpegError("Invalid data found when processing input")
+
+        yield types.SimpleNamespace(decode=decode)
+
+
+def test_video_frames_are_named_and_a_broken_video_is_reported(
+    ckpt_d: tuple[Path, DispNet], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    frames = [Image.fromarray(np.full((48, 96, 3), 80 * i, dtype=np.uint8)) for i in range(3)]
+    (tmp_path / "drive.mp4").write_bytes(b"")
+    monkeypatch.setitem(sys.modules, "av", FakeAv(frames, broken=False))
+    result = run(ckpt_d[0], tmp_path / "drive.mp4", tmp_path / "ok", batch_size=2, progress=False)
+    assert result.written == ["drive_000000", "drive_000001", "drive_000002"] and not result.failed
+    assert Image.open(tmp_path / "ok" / "drive_000001_depth.png").size == (96, 48)
+
+    monkeypatch.setitem(sys.modules, "av", FakeAv(frames[:2], broken=True))
+    result = run(ckpt_d[0], tmp_path / "drive.mp4", tmp_path / "broken", progress=False)
+    assert result.written == ["drive_000000", "drive_000001"]
+    assert result.failed == {"drive.mp4": "cannot decode video (Invalid data found when processing input)"}
+
+
 def test_bad_options_name_the_key(ckpt_d: tuple[Path, DispNet], image_folder: Path, tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="batch_size"):
         run(ckpt_d[0], image_folder, tmp_path, batch_size=0)
@@ -282,3 +326,64 @@ def test_unusable_checkpoints_are_named(ckpt_d: tuple[Path, DispNet], tmp_path: 
     torch.save({"state_dict": weights, "hyper_parameters": hparams}, wrong_net)
     with pytest.raises(DataError, match=r"'dispnet\.\*' weights do not fit DispNet"):
         build_dispnet(wrong_net)
+
+
+# --------------------------------------------------------------------------------------------------
+# Real checkpoints written by train.py
+# --------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def smoke_checkpoints(
+    tiny_dataset: Path, tmp_path_factory: pytest.TempPathFactory, repo_root: Path
+) -> dict[str, Path]:
+    """``last.ckpt`` of a two-step ``experiment=smoke`` run of ``model=d`` and of ``model=d_dis_p``."""
+    runs = tmp_path_factory.mktemp("smoke_runs")
+    checkpoints = {}
+    for model in ("d", "d_dis_p"):
+        overrides = [
+            "experiment=smoke",
+            f"model={model}",
+            f"data.root={tiny_dataset}",
+            f"hydra.run.dir={runs / model}",
+            "trainer.max_steps=2",
+            "trainer.val_check_interval=2",
+            "test=false",
+            "callbacks.image_grids=null",
+        ]
+        proc = subprocess.run(
+            [sys.executable, "train.py", *overrides],
+            cwd=repo_root,
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+        checkpoints[model] = runs / model / "checkpoints" / "last.ckpt"
+    return checkpoints
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["d", "d_dis_p"])
+def test_real_smoke_checkpoints_load_safely_and_predict(
+    smoke_checkpoints: dict[str, Path], model: str, tmp_path: Path
+) -> None:
+    path = smoke_checkpoints[model]
+    state_dict, hparams = load_checkpoint(path)  # weights_only=True on everything Lightning stored
+    prefixes = {key.split(".", 1)[0] for key in state_dict}
+    assert prefixes == ({"dispnet"} if model == "d" else {"dispnet", "disnet", "posenet"})
+    assert (hparams["height"], hparams["width"]) == (HEIGHT, WIDTH)
+
+    write_image(tmp_path / "img.png", 70, 230)
+    result = run(path, tmp_path / "img.png", tmp_path / "out", save_npy=True, progress=False)
+    assert result.written == ["img"] and not result.failed
+    disp, depth = np.load(tmp_path / "out" / "img_disp.npy"), np.load(tmp_path / "out" / "img_depth.npy")
+    assert disp.shape == (70, 230)
+    camera = hparams["camera"]
+    np.testing.assert_allclose(depth, camera["fx"] * camera["baseline"] / disp, rtol=1e-5)
+    if model == "d_dis_p":
+        posenet, _ = build_posenet(path)
+        assert posenet(torch.rand(1, 3 * hparams["num_frames"], HEIGHT, WIDTH)).shape == (1, 2, 6)
+    else:
+        with pytest.raises(DataError, match="no 'posenet"):
+            build_posenet(path)
