@@ -17,7 +17,8 @@ caller can exit non-zero.
 
 Outputs (per frame, at the input's own size)
 --------------------------------------------
-* ``<stem>_disp.png``: the left disparity, colour-mapped;
+* ``<stem>_disp.png``: the left disparity, colour-mapped (magma; per-image range from the minimum to the
+  95th percentile, as monodepth2 shows it, so near objects do not wash out the rest);
 * ``<stem>_depth.png``: metric depth as 16-bit PNG in the KITTI convention (metres·256, clipped to
   ``[1, 65535]`` for valid pixels, 0 = invalid);
 * with ``save_npy``: ``<stem>_disp.npy`` (float32 ``H,W``, fraction of the width) and ``<stem>_depth.npy``
