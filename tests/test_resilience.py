@@ -3,6 +3,7 @@ module (fast, in-process). The end-to-end versions against ``train.py`` are test
 
 from __future__ import annotations
 
+import os
 import random
 from pathlib import Path
 from typing import Any
@@ -47,14 +48,22 @@ def test_atomic_save_failure_keeps_previous_file_and_leaves_no_temp(tmp_path: Pa
 
 
 def test_atomic_save_removes_leftovers_of_a_killed_write(tmp_path: Path) -> None:
-    # SIGKILL runs no cleanup: the temporary file of the killed write stays until the next save.
-    leftover = tmp_path / ".last.ckpt.k1ll3d.tmp"
-    leftover.write_bytes(b"partial")
-    other = tmp_path / ".best.ckpt.x.tmp"  # another file's temporary may be in flight: not ours
-    other.write_bytes(b"partial")
+    # SIGKILL runs no cleanup: the temporary files of killed writes stay until the next save there.
+    leftovers = [tmp_path / ".last.ckpt.k1ll3d.undemon-partial", tmp_path / ".best.ckpt.x.undemon-partial"]
+    for leftover in leftovers:
+        leftover.write_bytes(b"partial")
+    unrelated = tmp_path / "notes.tmp"
+    unrelated.write_text("not ours")
     atomic_torch_save({"step": 3}, tmp_path / "last.ckpt")
-    assert not leftover.exists() and other.exists()
+    assert not any(p.exists() for p in leftovers) and unrelated.exists()
     assert torch.load(tmp_path / "last.ckpt")["step"] == 3
+
+
+def test_atomic_save_creates_files_like_open(tmp_path: Path) -> None:
+    umask = os.umask(0o022)
+    os.umask(umask)
+    atomic_torch_save({"step": 1}, tmp_path / "last.ckpt")
+    assert (tmp_path / "last.ckpt").stat().st_mode & 0o777 == 0o666 & ~umask
 
 
 def test_atomic_checkpoint_io_refuses_storage_options(tmp_path: Path) -> None:

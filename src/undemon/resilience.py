@@ -25,7 +25,7 @@ from __future__ import annotations
 import logging
 import os
 import random
-import tempfile
+import secrets
 from collections.abc import Iterator, Mapping, Sized
 from pathlib import Path
 from typing import Any
@@ -49,16 +49,11 @@ __all__ = [
     "atomic_torch_save",
 ]
 
-_TMP_SUFFIX = ".tmp"
+#: Temporary files of :func:`atomic_torch_save` are ``.<target name>.<random>`` + this suffix.
+_TMP_SUFFIX = ".undemon-partial"
 
 
 # -------------------------------------------------------------------------------- atomic checkpoints
-def _tmp_prefix(target: Path) -> str:
-    # Hidden and derived from the target's name, so a leftover of a killed write is recognisable and is
-    # removed by the next save of the same file (nothing else writes files with this prefix).
-    return f".{target.name}."
-
-
 def _fsync_dir(directory: Path) -> None:
     """Make a rename inside ``directory`` durable (the directory entry is data of its own)."""
     fd = os.open(directory, os.O_RDONLY)
@@ -73,15 +68,17 @@ def atomic_torch_save(obj: Any, path: str | os.PathLike[str]) -> None:
 
     Writes a temporary file in the same directory (so the rename cannot cross file systems), fsyncs it,
     ``os.replace``-s it over ``path`` and fsyncs the directory. If the write fails the temporary file is
-    removed and ``path`` keeps its previous content; temporaries left by a killed process (SIGKILL runs
-    no cleanup) are removed by the next save of the same path.
+    removed and ``path`` keeps its previous content. A killed process (SIGKILL runs no cleanup) can leave
+    a temporary behind: every save removes those of its directory, which assumes one writer per
+    directory (Lightning saves on global rank 0 only, one file after the other).
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    for stale in target.parent.glob(f"{_tmp_prefix(target)}*{_TMP_SUFFIX}"):
+    for stale in target.parent.glob(f".*{_TMP_SUFFIX}"):
         stale.unlink(missing_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=_tmp_prefix(target), suffix=_TMP_SUFFIX, dir=target.parent)
-    tmp = Path(tmp_name)
+    tmp = target.parent / f".{target.name}.{secrets.token_hex(8)}{_TMP_SUFFIX}"
+    # os.open with 0o666 so the umask applies, as for a plain open() (mkstemp would make it 0600).
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "wb") as fh:
             torch.save(obj, fh)
