@@ -1,0 +1,36 @@
+# @package _global_
+# The default recipe (`python train.py`): UnDEMoN 2.0 (d_dis_p) on the `default` synthetic world, sized
+# to finish (data generation, training, validation, test) in about 10 minutes on a 2-core CPU.
+#
+# Why it departs from the paper's recipe (experiment=paper_kitti):
+# - 64x128 instead of 256x512: 16x fewer pixels per step; the synthetic scenes have no fine detail the
+#   lower resolution would lose.
+# - lr 1e-3 instead of 1e-4, batch 8: at 1e-4 the disparity barely moves from its initial value in the
+#   few hundred steps a CPU affords (measured: 128x256 at lr 1e-4 stayed at its initial near-constant
+#   disparity for 400 steps).
+# - DispNet output bias initialised to 0.03 of the width (init_disp) instead of 0.15 (zero bias):
+#   the synthetic disparities are a few percent of the width; starting at 5x the true disparity puts
+#   most warped pixels on the wrong texture, where the bilinear sampler's gradient is uninformative.
+# The loss, its weights, the lr schedule shape (halved at 3/5 and 4/5) and the nets are the paper's.
+defaults:
+  - override /data: synthetic
+  - override /model: d_dis_p
+
+data:
+  synthetic:
+    preset: default
+  height: 64
+  width: 128
+  batch_size: 8
+  num_workers: 2
+
+model:
+  init_disp: 0.03
+  optim:
+    lr: 1.0e-3
+
+trainer:
+  max_steps: 1200
+  val_check_interval: 300
+  log_every_n_steps: 20
+  num_sanity_val_steps: 0

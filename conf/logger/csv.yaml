@@ -1,0 +1,5 @@
+# metrics.csv in <run dir>/csv.
+csv:
+  save_dir: ${paths.output_dir}
+  name: csv
+  version: ""

@@ -1,0 +1,41 @@
+# Primary config of `python train.py` (see README "Training").
+#
+# `train_schema` (undemon.config.TrainConfig, a dataclass in Hydra's ConfigStore) comes first, so every
+# group option below is merged into a typed node: a misspelt key or a wrongly typed value fails at
+# composition. `_self_` comes before the groups, so the group options override the values here.
+#
+#   python train.py                          # default synthetic recipe (experiment=synthetic), model d_dis_p
+#   python train.py model=d                  # the "D" ablation (DispNet only)
+#   python train.py experiment=smoke         # ~1 minute on the tiny synthetic world
+#   python train.py experiment=paper_kitti   # the paper's recipe on KITTI (GPU)
+#   python train.py -m hparams_search=ablation   # model={d,d_dis,d_dis_p} x seed={0,1,2}
+#   python train.py resume=logs/train/runs/<date>   # continue that run in its own directory
+defaults:
+  - train_schema
+  - _self_
+  - model: d_dis_p
+  - data: synthetic
+  - trainer: default
+  - logger: tensorboard
+  - callbacks: default
+  - paths: default
+  - hydra: default
+  # The recipe: sizes, steps, lr for the chosen data (conf/experiment/).
+  - experiment: synthetic
+  # Sweeps (`hparams_search=ablation`), off by default.
+  - hparams_search: null
+  # Machine-specific, git-ignored overrides (e.g. a SLURM launcher), if conf/local/default.yaml exists.
+  - optional local: default
+
+task_name: train
+# seed_everything(seed, workers=True); the ablation sweep uses 0, 1, 2.
+seed: 0
+# null, or the directory of an earlier run to continue (same directory, from checkpoints/last.ckpt,
+# with that run's overrides).
+resume: null
+# Test the trained model (and write metrics.json) after fitting.
+test: true
+# Weights to test: best (the checkpoint callback's monitor, e.g. val/abs_rel) or last.
+test_ckpt: best
+# Add the "train set mean" baseline row (per-pixel mean of the training ground truth) to the table.
+baseline: true

@@ -1,0 +1,6 @@
+defaults:
+  - default
+
+accelerator: cpu
+devices: 1
+deterministic: true

@@ -1,0 +1,454 @@
+"""The UnDEMoN 2.0 LightningModule: DispNet (+ DISNet) (+ PoseNet) trained with the paper's losses.
+
+The model config (:class:`~undemon.config.ModelConfig`) decides which nets exist; a net that is off is
+not constructed, so it has no parameters (nothing unused under DDP) and its loss term is absent:
+
+====================  ==============================  ==================================================
+``model``             nets                            loss
+====================  ==============================  ==================================================
+``d``                 DispNet                         L1ap + Lds + Llr
+``d_dis``             DispNet, DISNet                 L1ap + L2ap + Lds + Llr
+``d_dis_p``           DispNet, DISNet, PoseNet        L1ap + L2ap + L3ap + Lds + Llr
+====================  ==============================  ==================================================
+
+Every term is summed over ``loss.num_scales`` (4) scales; the targets are the area-downsampled image
+pyramid. Stereo terms are computed once on the left and right views stacked along the batch (one
+warp / SSIM call per scale for both views) and, as every loss is a mean, multiplied by 2 to give the
+paper's sum ``L^l + L^r``.
+
+- **L1ap** (bilinear sampler, BIS): ``I'_l = warp(I_r, -d_l)``, ``I'_r = warp(I_l, +d_r)`` at scale s.
+- **L2ap** (DISNet): ``I''_r = DISNet([I_l, d_r])``, ``I''_l = DISNet([I_r, d_l])`` at full resolution
+  (d from DispNet's finest output); its 4 outputs are compared with the target pyramid. Gradients flow
+  into DispNet through the disparity channel.
+- **L3ap** (PoseNet): ``I_t`` reconstructed from every source of the snippet (``t-1, t+1`` or ``t+1``)
+  by ``inverse_warp`` with metric depth ``fx·B/(d_l·W)`` from the left disparity at scale s (the batch's
+  ``K`` scaled to the level, and ``baseline``), the predicted ``T_{t→source}`` and ``K``, masked by the
+  warp validity; summed over sources.
+- **Lds**: edge-aware smoothness of ``d_l`` and ``d_r`` with weight ``λ_ds/2^s``; **Llr**: L1 left-right
+  consistency.
+
+Optimisation: one Adam (β = (0.9, 0.99)) with one parameter group per existing net (per-net lr
+multipliers), and a per-step LambdaLR that multiplies the lr by ``gamma`` (0.5) at each milestone
+fraction (3/5, 4/5) of the total steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+from lightning.pytorch import LightningModule
+from torch import Tensor, nn
+
+from undemon.config import (
+    NETS,
+    CameraInfo,
+    ModelConfig,
+    dataclass_to_dict,
+    to_dataclass,
+    validate_model_config,
+)
+from undemon.errors import UndemonError
+from undemon.eval.depth import DepthMetrics, disparity_to_depth_at_gt
+from undemon.geometry import (
+    disp_to_depth,
+    image_pyramid,
+    inverse_warp,
+    pose_vec_to_mat,
+    pyramid_intrinsics,
+    warp_horizontal,
+)
+from undemon.losses import appearance_loss, lr_consistency_loss, smoothness_loss, smoothness_weight
+from undemon.nets import DISNet, DispNet, PoseNet
+
+log = logging.getLogger(__name__)
+
+__all__ = ["NonFiniteLossError", "StepDecay", "UnDEMoN"]
+
+
+def _plain(value: Any) -> Any:
+    """A dataclass as a plain dict; mappings and DictConfigs pass through."""
+    return dataclass_to_dict(value) if dataclasses.is_dataclass(value) else value
+
+
+class NonFiniteLossError(UndemonError):
+    """Training produced a non-finite total loss for ``model.nonfinite_patience`` steps in a row."""
+
+
+class StepDecay:
+    """LR factor of the paper's schedule: ``gamma ** (number of milestones <= step)``.
+
+    A callable object (not a lambda) so that ``LambdaLR.state_dict()`` stores its plain ``__dict__``
+    (milestones, gamma) in the checkpoint and a resumed run restores the same schedule.
+    """
+
+    def __init__(self, milestones: list[int], gamma: float) -> None:
+        self.milestones = [int(m) for m in milestones]
+        self.gamma = float(gamma)
+
+    def __call__(self, step: int) -> float:
+        return self.gamma ** sum(1 for m in self.milestones if step >= m)
+
+
+def schedule_milestones(total_steps: int, fractions: list[float]) -> list[int]:
+    """Optimizer-step indices at which the lr changes: ``round(fraction · total_steps)``."""
+    return [round(f * total_steps) for f in fractions]
+
+
+class UnDEMoN(LightningModule):
+    """DispNet (+ DISNet) (+ PoseNet) with the UnDEMoN 2.0 losses; see the module docstring.
+
+    Args:
+        model: which nets, loss weights, optimizer and metric protocol (a :class:`ModelConfig` or the
+            equivalent plain mapping, as stored in the checkpoint's hyperparameters).
+        height, width: network input size (multiples of 32; PoseNet's FC layer depends on it).
+        num_frames: snippet length of the temporal data (``>= 2`` with PoseNet).
+        camera: the training camera (normalised intrinsics + baseline), stored for prediction.
+
+    Only plain containers go to ``save_hyperparameters``, so the checkpoint loads with
+    ``torch.load(path, weights_only=True)`` and ``UnDEMoN.load_from_checkpoint(path)`` rebuilds the
+    same nets.
+    """
+
+    def __init__(
+        self,
+        model: ModelConfig | Mapping[str, Any] | None = None,
+        height: int = 256,
+        width: int = 512,
+        num_frames: int = 3,
+        camera: CameraInfo | Mapping[str, Any] | None = None,
+    ) -> None:
+        super().__init__()
+        # Normalised through plain containers, so a config given as a dataclass and the same config read
+        # back from a checkpoint compare equal (tuples become lists).
+        cfg: ModelConfig = to_dataclass(_plain(model if model is not None else ModelConfig()), ModelConfig)
+        cam: CameraInfo = to_dataclass(_plain(camera if camera is not None else CameraInfo()), CameraInfo)
+        validate_model_config(cfg, height, width, num_frames)
+        self.cfg = cfg
+        self.camera = cam
+        self.save_hyperparameters(
+            {
+                "model": dataclass_to_dict(cfg),
+                "height": int(height),
+                "width": int(width),
+                "num_frames": int(num_frames),
+                "camera": dataclass_to_dict(cam),
+            }
+        )
+        self.dispnet = DispNet(max_disp=cfg.max_disp, init_disp=cfg.init_disp)
+        # Off nets are not attributes at all (``hasattr(model, "disnet")`` is False).
+        if "disnet" in cfg.nets:
+            self.disnet = DISNet()
+        if "posenet" in cfg.nets:
+            self.posenet = PoseNet(num_frames, height, width, pose_scale=cfg.pose_scale)
+        m = cfg.metrics
+        metric_args = {
+            "crop": m.crop,
+            "min_depth": m.min_depth,
+            "max_depth": m.max_depth,
+            "median_scaling": m.median_scaling,
+        }
+        self.val_depth = DepthMetrics(**metric_args)
+        self.test_depth = DepthMetrics(**metric_args)
+        self._nonfinite_in_row = 0
+
+    # ------------------------------------------------------------------------------------- nets
+    @property
+    def has_disnet(self) -> bool:
+        return "disnet" in self.cfg.nets
+
+    @property
+    def has_posenet(self) -> bool:
+        return "posenet" in self.cfg.nets
+
+    def nets(self) -> dict[str, nn.Module]:
+        """The existing nets by name, in :data:`~undemon.config.NETS` order."""
+        return {name: getattr(self, name) for name in NETS if name in self.cfg.nets}
+
+    def forward(self, image: Tensor) -> tuple[Tensor, ...]:
+        """DispNet's multi-scale disparities ``(B,2,H/2^s,W/2^s)`` for ``image: B,3,H,W``, finest first."""
+        return self.dispnet(image)
+
+    # ----------------------------------------------------------------------------------- losses
+    def _appearance(self, target: Tensor, estimate: Tensor, mask: Tensor | None = None) -> Tensor:
+        lc = self.cfg.loss
+        return appearance_loss(
+            target, estimate, alpha=lc.alpha, charb_alpha=lc.charb_alpha, charb_eps=lc.charb_eps, mask=mask
+        )
+
+    def compute_losses(self, batch: Mapping[str, Any]) -> tuple[Tensor, dict[str, Tensor]]:
+        """Total loss and its (detached) parts for a training batch (design.md contract).
+
+        Returns ``(total, logs)``; ``logs`` holds ``L1ap, Lds, Llr`` (+ ``L2ap``) (+ ``L3ap``) as
+        weighted contributions to ``total`` and ``recon_bis`` (+ ``recon_dis``, ``recon_combined``): the
+        unweighted finest-scale appearance loss averaged over both views (the paper's Fig. 5 curves).
+        """
+        lc = self.cfg.loss
+        num_scales = lc.num_scales
+        left, right = batch["left"], batch["right"]
+        b = left.shape[0]
+        disps = self.dispnet(left)[:num_scales]
+        # Targets of both views stacked along the batch: rows [0, B) are left, [B, 2B) are right.
+        targets = image_pyramid(torch.cat((left, right)), num_scales)
+        zero = left.new_zeros(())
+        ap1, ds, lr = zero, zero, zero
+        bis_finest: Tensor | None = None
+        for s in range(num_scales):
+            d_l, d_r = disps[s][:, 0:1], disps[s][:, 1:2]
+            target = targets[s]
+            source = torch.cat((target[b:], target[:b]))  # right for the left view, left for the right
+            # I'_l = warp(I_r, -d_l), I'_r = warp(I_l, +d_r) in one call.
+            estimate = warp_horizontal(source, torch.cat((-d_l, d_r)))
+            ap_s = self._appearance(target, estimate)
+            ap1 = ap1 + 2.0 * ap_s
+            if s == 0:
+                bis_finest, recon_bis = estimate, ap_s
+            smooth = smoothness_loss(torch.cat((d_l, d_r)), target, lc.charb_alpha, lc.charb_eps)
+            ds = ds + smoothness_weight(s, lc.lambda_ds) * 2.0 * smooth
+            lr = lr + lr_consistency_loss(d_l, d_r)
+        total = lc.lambda_ap1 * ap1 + ds + lc.lambda_lr * lr
+        logs: dict[str, Tensor] = {
+            "L1ap": (lc.lambda_ap1 * ap1).detach(),
+            "Lds": ds.detach(),
+            "Llr": (lc.lambda_lr * lr).detach(),
+            "recon_bis": recon_bis.detach(),
+        }
+
+        if self.has_disnet:
+            d0 = disps[0]
+            # I''_l from (I_r, d_l) and I''_r from (I_l, d_r), stacked like the targets.
+            dis_in = torch.cat((torch.cat((right, d0[:, 0:1]), 1), torch.cat((left, d0[:, 1:2]), 1)))
+            dis_out = self.disnet(dis_in)
+            ap2 = zero
+            for s in range(num_scales):
+                ap_s = self._appearance(targets[s], dis_out[s])
+                ap2 = ap2 + 2.0 * ap_s
+                if s == 0:
+                    logs["recon_dis"] = ap_s.detach()
+            total = total + lc.lambda_ap2 * ap2
+            logs["L2ap"] = (lc.lambda_ap2 * ap2).detach()
+            with torch.no_grad():
+                assert bis_finest is not None
+                combined = 0.5 * (bis_finest + dis_out[0])
+                logs["recon_combined"] = self._appearance(targets[0], combined)
+
+        if self.has_posenet:
+            ap3 = self._temporal_loss(batch, [d[:, 0:1] for d in disps], [t[:b] for t in targets])
+            total = total + lc.lambda_ap3 * ap3
+            logs["L3ap"] = (lc.lambda_ap3 * ap3).detach()
+        logs["total"] = total.detach()
+        return total, logs
+
+    def _temporal_warp(
+        self, batch: Mapping[str, Any], left_disps: list[Tensor], num_scales: int
+    ) -> tuple[list[Tensor], list[Tensor], int]:
+        """Reconstructions of ``I_t`` from each source at each scale.
+
+        Returns ``(warped, valid, S)`` with ``warped[s]: B·S,3,h,w`` and ``valid[s]: B·S,1,h,w`` ordered
+        sample-major (row ``b·S + i`` is source ``i`` of sample ``b``).
+        """
+        left, sources = batch["left"], batch["sources"]
+        b, n_src = sources.shape[:2]
+        snippet = torch.cat((left, sources.flatten(1, 2)), dim=1)  # B,3n,H,W: [target, sources...]
+        poses = self.posenet(snippet)  # B,S,6: T_{t→source_i}
+        transforms = pose_vec_to_mat(poses.reshape(b * n_src, 6))
+        src_pyramid = image_pyramid(sources.flatten(0, 1), num_scales)
+        intrinsics = pyramid_intrinsics(batch["K"].to(left.dtype), num_scales)
+        baseline = batch["baseline"].to(left.dtype)
+        warped, valid = [], []
+        for s in range(num_scales):
+            disp = left_disps[s]
+            k_s = intrinsics[s]
+            depth = disp_to_depth(disp, k_s[:, 0, 0], baseline, width=disp.shape[-1])
+            w_s, v_s = inverse_warp(
+                src_pyramid[s],
+                depth.repeat_interleave(n_src, dim=0),
+                transforms,
+                k_s.repeat_interleave(n_src, dim=0),
+            )
+            warped.append(w_s)
+            valid.append(v_s)
+        return warped, valid, n_src
+
+    def _temporal_loss(
+        self, batch: Mapping[str, Any], left_disps: list[Tensor], left_pyramid: list[Tensor]
+    ) -> Tensor:
+        """L3ap: Σ_s Σ_sources masked appearance loss of ``I_t`` vs its reconstruction."""
+        num_scales = len(left_disps)
+        warped, valid, n_src = self._temporal_warp(batch, left_disps, num_scales)
+        total = left_pyramid[0].new_zeros(())
+        for s in range(num_scales):
+            b = left_pyramid[s].shape[0]
+            w_s = warped[s].unflatten(0, (b, n_src))
+            v_s = valid[s].unflatten(0, (b, n_src))
+            for i in range(n_src):
+                total = total + self._appearance(left_pyramid[s], w_s[:, i], mask=v_s[:, i])
+        return total
+
+    # --------------------------------------------------------------------------------- training
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor | None:
+        total, logs = self.compute_losses(batch)
+        # The one deliberate host sync of the step: skipping needs to know on the host.
+        finite = bool(torch.isfinite(total))
+        if self._trainer is not None and self._trainer.world_size > 1:
+            # All ranks must agree to skip, or DDP's gradient all-reduce would hang.
+            finite = self._trainer.strategy.reduce_boolean_decision(finite, all=True)
+        if not finite:
+            self._nonfinite_in_row += 1
+            indices = batch.get("index")
+            indices = indices.tolist() if isinstance(indices, Tensor) else indices
+            patience = self.cfg.nonfinite_patience
+            log.warning(
+                "non-finite training loss (%s) at step %d, batch %d (sample indices %s): step skipped "
+                "(%d in a row, abort at %d)",
+                total.item(),
+                self.global_step,
+                batch_idx,
+                indices,
+                self._nonfinite_in_row,
+                patience,
+            )
+            if self._nonfinite_in_row >= patience:
+                raise NonFiniteLossError(
+                    f"the training loss was non-finite for {self._nonfinite_in_row} consecutive steps "
+                    f"(last at step {self.global_step}, batch {batch_idx}, sample indices {indices}); "
+                    "lower model.optim.lr or check the data (limit: model.nonfinite_patience)"
+                )
+            return None
+        self._nonfinite_in_row = 0
+        bsz = batch["left"].shape[0]
+        total_log = logs.pop("total")
+        self.log_dict(
+            {f"train/{k}": v for k, v in logs.items()}, on_step=True, on_epoch=False, batch_size=bsz
+        )
+        self.log("train/total", total_log, on_step=True, on_epoch=False, prog_bar=True, batch_size=bsz)
+        return total
+
+    # ------------------------------------------------------------------------------- evaluation
+    def _stereo_reconstructions(
+        self, left: Tensor, right: Tensor, d0: Tensor
+    ) -> tuple[Tensor, Tensor | None]:
+        """Finest-scale BIS (and DISNet) reconstructions of both views, stacked [left; right]."""
+        d_l, d_r = d0[:, 0:1], d0[:, 1:2]
+        bis = warp_horizontal(torch.cat((right, left)), torch.cat((-d_l, d_r)))
+        dis = None
+        if self.has_disnet:
+            dis_in = torch.cat((torch.cat((right, d_l), 1), torch.cat((left, d_r), 1)))
+            dis = self.disnet(dis_in)[0]
+        return bis, dis
+
+    def _eval_step(self, batch: Mapping[str, Any], stage: str, metric: DepthMetrics) -> None:
+        left, right = batch["left"], batch["right"]
+        d0 = self.dispnet(left)[0]
+        preds = []
+        for i, gt in enumerate(batch["gt_depth"]):
+            preds.append(
+                disparity_to_depth_at_gt(
+                    d0[i, 0], tuple(gt.shape[-2:]), batch["gt_focal"][i], batch["baseline"][i]
+                )
+            )
+        metric.update(preds, list(batch["gt_depth"]))
+        bis, dis = self._stereo_reconstructions(left, right, d0)
+        target = torch.cat((left, right))
+        curves = {f"{stage}/recon_bis": self._appearance(target, bis)}
+        if dis is not None:
+            curves[f"{stage}/recon_dis"] = self._appearance(target, dis)
+            curves[f"{stage}/recon_combined"] = self._appearance(target, 0.5 * (bis + dis))
+        self.log_dict(curves, on_step=False, on_epoch=True, sync_dist=True, batch_size=left.shape[0])
+
+    def _log_depth_metrics(self, stage: str, metric: DepthMetrics) -> None:
+        # compute() reduces the metric states across DDP ranks; the values are then identical on every
+        # rank, so logging them needs no further sync.
+        values = metric.compute()
+        self.log_dict({f"{stage}/{k}": v for k, v in values.items()}, sync_dist=False)
+        metric.reset()
+
+    def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self._eval_step(batch, "val", self.val_depth)
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_depth_metrics("val", self.val_depth)
+
+    def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self._eval_step(batch, "test", self.test_depth)
+
+    def on_test_epoch_end(self) -> None:
+        self._log_depth_metrics("test", self.test_depth)
+
+    def predict_step(self, batch: Mapping[str, Any] | Tensor, batch_idx: int = 0) -> dict[str, Tensor]:
+        """Finest left disparity and metric depth; uses the batch's ``K``/``baseline`` if present,
+        otherwise the training camera stored in the checkpoint."""
+        image = batch["left"] if isinstance(batch, Mapping) else batch
+        disp = self.dispnet(image)[0][:, 0:1]
+        width = image.shape[-1]
+        if isinstance(batch, Mapping) and "K" in batch:
+            focal, baseline = batch["K"][:, 0, 0], batch["baseline"]
+        else:
+            focal, baseline = self.camera.fx * width, self.camera.baseline
+        return {"disp": disp, "depth": disp_to_depth(disp, focal, baseline, width)}
+
+    @torch.no_grad()
+    def reconstruct(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
+        """Finest-scale views for image grids (no grad): targets, BIS (and DISNet) reconstructions of
+        both views, both disparities ``B,1,H,W``, and, with PoseNet and a batch with ``sources``, the
+        temporal target ``I_t`` and its reconstruction from ``I_{t+1}`` (invalid pixels zeroed)."""
+        left, right = batch["left"], batch["right"]
+        b = left.shape[0]
+        disps = self.dispnet(left)
+        d0 = disps[0]
+        bis, dis = self._stereo_reconstructions(left, right, d0)
+        out = {
+            "target_left": left,
+            "target_right": right,
+            "bis_left": bis[:b],
+            "bis_right": bis[b:],
+            "disp_left": d0[:, 0:1],
+            "disp_right": d0[:, 1:2],
+        }
+        if dis is not None:
+            out["dis_left"], out["dis_right"] = dis[:b], dis[b:]
+        if self.has_posenet and batch.get("sources") is not None and "K" in batch:
+            warped, valid, n_src = self._temporal_warp(batch, [d0[:, 0:1]], 1)
+            # Sources are ordered t-1, t+1 (or just t+1): the last one is I_{t+1}.
+            recon = (warped[0] * valid[0]).unflatten(0, (b, n_src))[:, -1]
+            out["temporal_target"] = left
+            out["temporal_recon"] = recon
+        return out
+
+    # -------------------------------------------------------------------------------- optimizer
+    def total_steps(self) -> int:
+        """Optimizer steps the lr milestones refer to (``optim.total_steps`` > ``trainer.max_steps`` >
+        Lightning's estimate)."""
+        if self.cfg.optim.total_steps is not None:
+            return int(self.cfg.optim.total_steps)
+        trainer = self._trainer
+        if trainer is None:
+            raise UndemonError("set model.optim.total_steps to build the lr schedule without a Trainer")
+        if trainer.max_steps is not None and trainer.max_steps > 0:
+            return int(trainer.max_steps)
+        estimate = trainer.estimated_stepping_batches
+        if not math.isfinite(estimate):
+            raise UndemonError(
+                "cannot derive the lr schedule: set trainer.max_steps or model.optim.total_steps"
+            )
+        return int(estimate)
+
+    def configure_optimizers(self) -> dict[str, Any]:
+        oc = self.cfg.optim
+        groups = [
+            {"params": list(net.parameters()), "lr": oc.lr * getattr(oc.lr_mult, name), "name": name}
+            for name, net in self.nets().items()
+        ]
+        optimizer = torch.optim.Adam(
+            groups, lr=oc.lr, betas=tuple(oc.betas), eps=oc.eps, weight_decay=oc.weight_decay
+        )
+        milestones = schedule_milestones(self.total_steps(), list(oc.milestones))
+        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, StepDecay(milestones, oc.gamma))
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "interval": "step", "frequency": 1, "name": "lr"},
+        }

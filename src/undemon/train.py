@@ -1,0 +1,380 @@
+"""The logic of ``python train.py``: :func:`run` takes a composed ``train`` config and returns the metrics.
+
+Hydra appears only in the root ``train.py`` shim (``@hydra.main``); :func:`run` works on any composed
+config (the tests build one with Hydra's compose API), so it can be called in-process.
+
+What one run does, in order:
+
+1. start-up checks (:func:`undemon.config.validate_train_config`): a config that cannot work raises
+   :class:`~undemon.errors.ConfigError` naming the key, before any file is written;
+2. ``seed_everything(seed, workers=True)``;
+3. the datamodule's ``prepare_data`` (generates the synthetic world when missing), on the node's local
+   rank 0; the training camera (``camera_info``) goes into the model's hyperparameters;
+4. ``Trainer.fit`` (from ``<resume>/checkpoints/last.ckpt`` when ``resume`` is set), then ``Trainer.test``
+   on the best (or last) weights, plus the "train set mean" baseline on the same test split;
+5. on global rank 0: ``metrics.json`` (atomic write) in the run directory, a metrics table on the
+   console and the ``tensorboard --logdir`` command.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import hydra
+import torch
+from lightning.pytorch import Callback, Trainer, seed_everything
+from lightning.pytorch.callbacks import ModelCheckpoint, ProgressBar, RichProgressBar
+from lightning.pytorch.loggers import Logger, TensorBoardLogger
+from omegaconf import DictConfig, OmegaConf
+
+from undemon.config import ModelConfig, to_dataclass, validate_train_config
+from undemon.data.datamodule import DataConfig, KittiDataModule
+from undemon.errors import ConfigError
+from undemon.eval.depth import METRIC_NAMES, DepthMetrics, resize_mean_depth, train_set_mean_depth
+from undemon.model import UnDEMoN
+
+log = logging.getLogger(__name__)
+
+__all__ = ["METRICS_FILE", "compute_baseline", "resume_argv", "run", "write_json_atomic"]
+
+#: File written into the run directory at the end of a run.
+METRICS_FILE = "metrics.json"
+#: Where the checkpoint callback writes (``conf/callbacks``: ``${paths.output_dir}/checkpoints``).
+CHECKPOINT_DIR = "checkpoints"
+LAST_CKPT = "last.ckpt"
+#: Overrides that must not be replayed when resuming (they would start another run or sweep).
+_NOT_REPLAYED = ("resume", "hparams_search", "hydra")
+
+METRIC_LABELS = {
+    "abs_rel": "Abs Rel",
+    "sq_rel": "Sq Rel",
+    "rmse": "RMSE",
+    "rmse_log": "RMSE log",
+    "a1": "δ<1.25",
+    "a2": "δ<1.25²",
+    "a3": "δ<1.25³",
+}
+
+
+# ------------------------------------------------------------------------------------------ resume
+def _override_key(override: str) -> str:
+    key = override.split("=", 1)[0]
+    return key.lstrip("+~")
+
+
+def resume_argv(argv: Sequence[str]) -> list[str]:
+    """Command line for ``python train.py resume=RUN_DIR [more overrides]``.
+
+    The resumed run's own overrides (``RUN_DIR/.hydra/overrides.yaml``) are replayed before the given
+    ones, so the same config is composed (model, data, steps, seed ...) and the new ones win; ``resume``,
+    ``hparams_search`` and ``hydra.*`` overrides of the old run are dropped. The run directory itself
+    comes from the ``undemon_run_dir`` resolver of ``conf/hydra/default.yaml``. Without a ``resume=``
+    argument, or in multirun mode, ``argv`` is returned unchanged.
+
+    Raises:
+        ConfigError: (key ``resume``) if RUN_DIR or its ``checkpoints/last.ckpt`` does not exist, so
+            nothing is created for a mistyped directory.
+    """
+    argv = list(argv)
+    args = argv[1:]
+    if "-m" in args or "--multirun" in args:
+        return argv
+    values = [a.split("=", 1)[1] for a in args if "=" in a and _override_key(a) == "resume"]
+    if not values or values[-1] in ("null", "None", ""):
+        return argv
+    run_dir = Path(values[-1])
+    if not run_dir.is_dir():
+        raise ConfigError("resume", f"{run_dir} is not a run directory")
+    ckpt = run_dir / CHECKPOINT_DIR / LAST_CKPT
+    if not ckpt.is_file():
+        raise ConfigError("resume", f"{ckpt} does not exist: nothing to resume from")
+    old: list[str] = []
+    overrides_file = run_dir / ".hydra" / "overrides.yaml"
+    if overrides_file.is_file():
+        loaded = OmegaConf.load(overrides_file)
+        old = [str(o) for o in loaded if _override_key(str(o)).split(".")[0] not in _NOT_REPLAYED]
+    return [argv[0], *old, *args]
+
+
+def _resume_checkpoint(cfg: DictConfig, out_dir: Path) -> str | None:
+    if cfg.resume in (None, ""):
+        return None
+    run_dir = Path(cfg.resume)
+    ckpt = run_dir / CHECKPOINT_DIR / LAST_CKPT
+    if not ckpt.is_file():
+        raise ConfigError("resume", f"{ckpt} does not exist: nothing to resume from")
+    if out_dir.resolve() != run_dir.resolve():
+        log.warning("resuming from %s but writing into %s (paths.output_dir)", ckpt, out_dir)
+    return str(ckpt)
+
+
+# ---------------------------------------------------------------------------------------- building
+def _is_local_zero() -> bool:
+    """Local rank 0 of this node (true before any DDP launch; children get LOCAL_RANK)."""
+    return int(os.environ.get("LOCAL_RANK", "0")) == 0
+
+
+def _instantiate_callbacks(cfg: DictConfig) -> list[Callback]:
+    callbacks: list[Callback] = []
+    for name, node in (cfg.get("callbacks") or {}).items():
+        if node is None:
+            continue
+        if not isinstance(node, DictConfig) or "_target_" not in node:
+            raise ConfigError(f"callbacks.{name}", "expected a node with a _target_ (or null)")
+        callbacks.append(hydra.utils.instantiate(node))
+    if not cfg.trainer.enable_progress_bar:
+        # trainer.enable_progress_bar=false wins over a configured progress bar (Lightning refuses both).
+        return [c for c in callbacks if not isinstance(c, ProgressBar)]
+    if not any(isinstance(c, ProgressBar) for c in callbacks):
+        callbacks.append(RichProgressBar())
+    return callbacks
+
+
+def _instantiate_loggers(cfg: DictConfig) -> list[Logger]:
+    loggers: list[Logger] = []
+    for name in ("tensorboard", "csv"):
+        node = cfg.logger.get(name)
+        if node is not None:
+            loggers.append(hydra.utils.instantiate(node))
+    return loggers
+
+
+def _trainer_kwargs(cfg: DictConfig) -> dict[str, Any]:
+    kwargs = OmegaConf.to_container(cfg.trainer, resolve=True)
+    assert isinstance(kwargs, dict)
+    if kwargs.get("deterministic") is None:
+        on_gpu = kwargs.get("accelerator") in ("gpu", "cuda") or (
+            kwargs.get("accelerator") == "auto" and torch.cuda.is_available()
+        )
+        # grid_sample's CUDA backward has no deterministic kernel: warn there, enforce on the CPU.
+        kwargs["deterministic"] = "warn" if on_gpu else True
+    if kwargs.get("default_root_dir") is None:
+        kwargs["default_root_dir"] = cfg.paths.output_dir
+    return kwargs
+
+
+def build(cfg: DictConfig) -> tuple[KittiDataModule, UnDEMoN, Trainer]:
+    """Datamodule (data prepared), model and trainer of a composed config (no fitting)."""
+    data_cfg = to_dataclass(cfg.data, DataConfig)
+    datamodule = KittiDataModule(data_cfg)
+    if _is_local_zero():
+        datamodule.prepare_data()
+    camera = datamodule.camera_info()
+    model = UnDEMoN(
+        model=to_dataclass(cfg.model, ModelConfig),
+        height=data_cfg.height,
+        width=data_cfg.width,
+        num_frames=data_cfg.num_frames,
+        camera={k: camera[k] for k in ("fx", "fy", "cx", "cy", "baseline")},
+    )
+    trainer = Trainer(
+        **_trainer_kwargs(cfg),
+        callbacks=_instantiate_callbacks(cfg),
+        logger=_instantiate_loggers(cfg) or False,
+    )
+    return datamodule, model, trainer
+
+
+# ---------------------------------------------------------------------------------------- baseline
+def _gt_depth_maps(
+    datamodule: KittiDataModule, stage: str, max_images: int | None = None
+) -> list[torch.Tensor]:
+    """Ground-truth depth maps ``[H_i, W_i]`` of a split, without decoding the images."""
+    if stage not in datamodule.datasets:
+        datamodule.setup("fit" if stage in ("train", "val") else "test")
+    dataset = datamodule.datasets[stage]
+    indices = range(len(dataset))
+    if max_images is not None and len(dataset) > max_images:
+        step = len(dataset) / max_images
+        indices = [int(i * step) for i in range(max_images)]
+    getter = getattr(dataset, "gt_depth", None)
+    maps = []
+    for i in indices:
+        if getter is not None:
+            gt = getter(i)
+        else:
+            entry = dataset.entries[i]
+            calib = dataset.calib(entry)
+            native = dataset._native_size(dataset._resolve(entry, entry.cam, 0), calib)
+            gt = dataset.ground_truth(entry, calib, native).get("gt_depth")
+        if gt is None:
+            raise ConfigError(f"data.{stage}_split", "the split has no ground-truth depth for the baseline")
+        maps.append(gt)
+    return maps
+
+
+def compute_baseline(
+    datamodule: KittiDataModule, metrics_cfg: Any, max_train_images: int | None = 2000
+) -> dict[str, float]:
+    """The paper's "train set mean" row: the per-pixel mean of the training ground truth, resized to
+    each test image, scored with the same :class:`DepthMetrics` as the model.
+
+    Training maps of another size than the first are resized (nearest) to it, which keeps sparse LiDAR
+    samples unblurred; at most ``max_train_images`` evenly spaced training images are averaged.
+    """
+    train_maps = _gt_depth_maps(datamodule, "train", max_train_images)
+    shape = tuple(train_maps[0].shape[-2:])
+    same = [
+        m
+        if tuple(m.shape[-2:]) == shape
+        else torch.nn.functional.interpolate(m[None, None], size=shape, mode="nearest")[0, 0]
+        for m in train_maps
+    ]
+    mean = train_set_mean_depth(same, metrics_cfg.min_depth, metrics_cfg.max_depth)
+    metric = DepthMetrics(
+        crop=metrics_cfg.crop,
+        min_depth=metrics_cfg.min_depth,
+        max_depth=metrics_cfg.max_depth,
+        median_scaling=metrics_cfg.median_scaling,
+    )
+    test_maps = _gt_depth_maps(datamodule, "test")
+    metric.update([resize_mean_depth(mean, tuple(gt.shape[-2:])) for gt in test_maps], test_maps)
+    return {k: float(v) for k, v in metric.compute().items()}
+
+
+# ----------------------------------------------------------------------------------------- outputs
+def write_json_atomic(path: Path, payload: Mapping[str, Any]) -> None:
+    """Write JSON to a temporary file in the same directory, fsync, then rename over ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(payload, fh, indent=2, sort_keys=False)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _stage_metrics(callback_metrics: Mapping[str, Any], stage: str) -> dict[str, float]:
+    out = {}
+    for name in METRIC_NAMES:
+        value = callback_metrics.get(f"{stage}/{name}")
+        if value is not None:
+            out[name] = finite_or_none(float(value))
+    return out
+
+
+def format_table(rows: Mapping[str, Mapping[str, float]]) -> Any:
+    """A rich Table of depth metrics, one row per entry (lower is better except the δ columns)."""
+    from rich.table import Table
+
+    table = Table(title="Depth evaluation (test split)")
+    table.add_column("")
+    for name in METRIC_NAMES:
+        table.add_column(METRIC_LABELS[name], justify="right")
+    for label, values in rows.items():
+        table.add_row(label, *(f"{values[n]:.4f}" if n in values else "-" for n in METRIC_NAMES))
+    return table
+
+
+def _report(result: Mapping[str, Any], tb_dir: str | None) -> None:
+    from rich.console import Console
+
+    console = Console()
+    rows = {}
+    if result.get("test"):
+        rows[f"UnDEMoN ({result['model']})"] = result["test"]
+    if result.get("baseline"):
+        rows["train set mean"] = result["baseline"]
+    if rows:
+        console.print(format_table(rows))
+    test, base = result.get("test") or {}, result.get("baseline") or {}
+    if "abs_rel" in test and base.get("abs_rel"):
+        console.print(
+            f"abs rel: model {test['abs_rel']:.4f} vs train-set mean {base['abs_rel']:.4f} "
+            f"(ratio {test['abs_rel'] / base['abs_rel']:.3f})"
+        )
+    console.print(f"steps: {result['steps']}, wall time: {result['seconds']:.0f} s")
+    console.print(f"run directory: {result['run_dir']}  (metrics: {result['run_dir']}/{METRICS_FILE})")
+    if tb_dir:
+        console.print(f"TensorBoard: tensorboard --logdir {tb_dir}")
+
+
+def _tensorboard_dir(trainer: Trainer) -> str | None:
+    for logger in trainer.loggers:
+        if isinstance(logger, TensorBoardLogger):
+            return str(Path(logger.log_dir))
+    return None
+
+
+def _checkpoint_callback(trainer: Trainer) -> ModelCheckpoint | None:
+    return trainer.checkpoint_callback if isinstance(trainer.checkpoint_callback, ModelCheckpoint) else None
+
+
+# --------------------------------------------------------------------------------------------- run
+def run(cfg: DictConfig) -> dict[str, Any]:
+    """Train, test and report one composed ``train`` config; returns what metrics.json holds.
+
+    Raises:
+        ConfigError: for a config that cannot work (before anything is trained or written).
+        undemon.errors.UndemonError: for bad data or an aborted training (non-finite losses).
+    """
+    start = time.perf_counter()
+    validate_train_config(cfg)
+    out_dir = Path(cfg.paths.output_dir)
+    resume_ckpt = _resume_checkpoint(cfg, out_dir)
+    seed_everything(int(cfg.seed), workers=True)
+
+    datamodule, model, trainer = build(cfg)
+    tb_dir = _tensorboard_dir(trainer)
+    if trainer.is_global_zero:
+        log.info("run directory: %s", out_dir)
+        if tb_dir:
+            log.info("TensorBoard: tensorboard --logdir %s", tb_dir)
+    data_seconds = time.perf_counter() - start
+
+    trainer.fit(model, datamodule=datamodule, ckpt_path=resume_ckpt)
+    fit_seconds = time.perf_counter() - start - data_seconds
+    val = _stage_metrics(trainer.callback_metrics, "val")
+
+    ckpt_cb = _checkpoint_callback(trainer)
+    best = ckpt_cb.best_model_path if ckpt_cb is not None and ckpt_cb.best_model_path else None
+    last = out_dir / CHECKPOINT_DIR / LAST_CKPT
+    result: dict[str, Any] = {
+        "test": {},
+        "baseline": {},
+        "model": cfg.model.name,
+        "nets": list(cfg.model.nets),
+        "seed": int(cfg.seed),
+        "steps": int(trainer.global_step),
+        "seconds": None,
+        "data_seconds": round(data_seconds, 2),
+        "fit_seconds": round(fit_seconds, 2),
+        "val": val,
+        "tested_ckpt": None,
+        "best_ckpt": best,
+        "last_ckpt": str(last) if last.is_file() else None,
+        "run_dir": str(out_dir),
+        "tensorboard_dir": tb_dir,
+        "resumed_from": resume_ckpt,
+    }
+    if cfg.test:
+        ckpt_path = best if cfg.test_ckpt == "best" and best else None
+        result["tested_ckpt"] = ckpt_path or "final weights"
+        trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
+        result["test"] = _stage_metrics(trainer.callback_metrics, "test")
+        if cfg.baseline and trainer.is_global_zero:
+            result["baseline"] = compute_baseline(datamodule, model.cfg.metrics)
+    result["seconds"] = round(time.perf_counter() - start, 2)
+    if trainer.is_global_zero:
+        if cfg.test:
+            write_json_atomic(out_dir / METRICS_FILE, result)
+        _report(result, tb_dir)
+    return result
+
+
+def finite_or_none(value: float) -> float | None:
+    """JSON-safe float (NaN/inf -> None)."""
+    return value if math.isfinite(value) else None

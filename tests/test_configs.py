@@ -1,0 +1,218 @@
+"""The real Hydra config tree (conf/) composes, is typed, and fails early with a named key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import ConfigCompositionException
+from hydra.types import RunMode
+from omegaconf import DictConfig, OmegaConf
+
+import undemon.config  # noqa: F401  (registers the schemas)
+from undemon.config import ModelConfig, to_dataclass, validate_train_config
+from undemon.data.datamodule import DataConfig
+from undemon.errors import ConfigError
+from undemon.train import resume_argv
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+@pytest.fixture
+def compose_train(tmp_path: Path):
+    """``compose_train(*overrides) -> cfg`` on the real conf/ with every path under ``tmp_path``."""
+
+    def _compose(*overrides: str, set_paths: bool = True) -> DictConfig:
+        paths = (
+            [
+                f"paths.data_dir={tmp_path / 'data'}",
+                f"paths.log_dir={tmp_path / 'logs'}",
+                f"paths.output_dir={tmp_path / 'run'}",
+            ]
+            if set_paths
+            else []
+        )
+        GlobalHydra.instance().clear()
+        with initialize(config_path="../conf", version_base="1.3"):
+            cfg = compose("train", overrides=[*paths, *overrides], return_hydra_config=True)
+        HydraConfig().set_config(cfg)
+        return cfg
+
+    yield _compose
+    GlobalHydra.instance().clear()
+
+
+def _options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+
+
+def test_groups_exist() -> None:
+    assert _options("model") == ["d", "d_dis", "d_dis_p"]
+    assert {"synthetic", "kitti_eigen", "kitti_stereo", "kitti_odom"} <= set(_options("data"))
+    assert {"default", "cpu", "gpu", "ddp", "ddp_cpu"} <= set(_options("trainer"))
+    assert {"tensorboard", "csv"} <= set(_options("logger"))
+    assert {"paper_kitti", "synthetic", "smoke"} <= set(_options("experiment"))
+    assert "ablation" in _options("hparams_search")
+
+
+@pytest.mark.parametrize(
+    "group", ["model", "data", "trainer", "logger", "experiment", "callbacks", "paths", "hparams_search"]
+)
+def test_every_group_option_composes(compose_train, group: str) -> None:
+    for option in _options(group):
+        cfg = compose_train(f"{group}={option}")
+        # Resolve everything except Hydra's runtime-only nodes.
+        OmegaConf.to_container(cfg.model, resolve=True)
+        OmegaConf.to_container(cfg.data, resolve=True)
+        OmegaConf.to_container(cfg.trainer, resolve=True)
+        OmegaConf.to_container(cfg.logger, resolve=True)
+        # The typed nodes turn into the dataclasses the code uses.
+        assert isinstance(to_dataclass(cfg.model, ModelConfig), ModelConfig)
+        assert isinstance(to_dataclass(cfg.data, DataConfig), DataConfig)
+
+
+def test_default_is_the_full_model_on_the_default_synthetic_world(compose_train) -> None:
+    cfg = compose_train()
+    assert cfg.model.name == "d_dis_p"
+    assert list(cfg.model.nets) == ["dispnet", "disnet", "posenet"]
+    assert cfg.data.synthetic.preset == "default"
+    assert cfg.data.height % 32 == 0 and cfg.data.width % 32 == 0
+    assert isinstance(cfg.seed, int)
+    assert cfg.resume is None
+    assert cfg.hydra.job.chdir is False
+    # Paper defaults that the synthetic recipe keeps.
+    assert list(cfg.model.optim.betas) == [0.9, 0.99]
+    assert list(cfg.model.optim.milestones) == [0.6, 0.8] and cfg.model.optim.gamma == 0.5
+    loss = cfg.model.loss
+    assert (loss.lambda_ap1, loss.lambda_ap2, loss.lambda_ap3, loss.lambda_lr) == (1.0, 1.0, 1.0, 1.0)
+    assert loss.lambda_ds == 0.1 and loss.num_scales == 4
+    validate_train_config(cfg)
+
+
+def test_command_line_model_beats_the_experiment(compose_train) -> None:
+    cfg = compose_train("model=d")
+    assert cfg.model.name == "d" and list(cfg.model.nets) == ["dispnet"]
+    # The experiment's recipe (lr, init) still applies to the chosen model.
+    assert cfg.model.optim.lr == pytest.approx(1e-3)
+
+
+def test_paper_recipe(compose_train) -> None:
+    cfg = compose_train("experiment=paper_kitti")
+    assert (cfg.data.height, cfg.data.width, cfg.data.batch_size) == (256, 512, 4)
+    assert cfg.trainer.max_steps == 240_000
+    assert cfg.model.optim.lr == pytest.approx(1e-4) and cfg.model.init_disp is None
+    assert cfg.data.mode == "raw" and cfg.data.synthetic is None
+    assert cfg.model.name == "d_dis_p"
+
+
+def test_smoke_uses_the_tiny_world(compose_train) -> None:
+    cfg = compose_train("experiment=smoke")
+    assert cfg.data.synthetic.preset == "tiny"
+    assert cfg.trainer.max_steps <= 100
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "model.loss.lambda_lr_typo=1",
+        "data.hieght=64",
+        "trainer.max_step=10",
+        "model.optimm.lr=1",
+        "paths.log_dri=/tmp",
+        "model.optim.lr=fast",  # wrong type
+        "data.height=sixty",
+    ],
+)
+def test_typos_fail_at_composition(compose_train, override: str) -> None:
+    with pytest.raises(ConfigCompositionException):
+        compose_train(override)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key"),
+    [
+        (["data.height=48"], "data.height"),
+        (["data.width=100"], "data.width"),
+        (["model=d_dis_p", "data.num_frames=1"], "data.num_frames"),
+        (["model.nets=[disnet]"], "model.nets"),
+        (["model.nets=[dispnet,dispnet2]"], "model.nets"),
+        (["model.init_disp=0.5"], "model.init_disp"),
+        (["model.optim.milestones=[0.8,0.6]"], "model.optim.milestones"),
+        (["test_ckpt=first"], "test_ckpt"),
+        (["trainer.max_steps=-1"], "trainer.max_steps"),
+    ],
+)
+def test_start_up_validation_names_the_key(compose_train, overrides: list[str], key: str) -> None:
+    cfg = compose_train(*overrides)
+    with pytest.raises(ConfigError) as info:
+        validate_train_config(cfg)
+    assert info.value.key == key
+    assert key in str(info.value)
+
+
+def test_stereo_only_models_accept_single_frames(compose_train) -> None:
+    for model in ("d", "d_dis"):
+        validate_train_config(compose_train(f"model={model}", "data.num_frames=1"))
+
+
+def test_run_and_sweep_dirs_come_from_paths(compose_train, tmp_path: Path) -> None:
+    cfg = compose_train(set_paths=False)
+    assert OmegaConf.to_container(cfg.paths)["output_dir"] == "${hydra:runtime.output_dir}"
+    cfg = compose_train(f"paths.log_dir={tmp_path / 'logs'}", set_paths=False)
+    run_dir = cfg.hydra.run.dir
+    assert run_dir.startswith(f"{tmp_path / 'logs'}/train/runs/")
+    assert cfg.hydra.sweep.dir.startswith(f"{tmp_path / 'logs'}/train/multiruns/")
+    assert OmegaConf.to_container(cfg.hydra.sweep)["subdir"] == "${hydra.job.num}"
+
+
+def test_resume_reuses_the_run_dir(compose_train, tmp_path: Path) -> None:
+    old = tmp_path / "logs" / "train" / "runs" / "old"
+    cfg = compose_train(f"resume={old}", f"paths.log_dir={tmp_path / 'logs'}", set_paths=False)
+    assert cfg.hydra.run.dir == str(old)
+
+
+def test_ablation_sweep_is_a_multirun_over_models_and_seeds(compose_train) -> None:
+    cfg = compose_train("hparams_search=ablation")
+    assert cfg.hydra.mode == RunMode.MULTIRUN
+    params = cfg.hydra.sweeper.params
+    assert params.model.split(",") == ["d", "d_dis", "d_dis_p"]
+    assert params.seed.split(",") == ["0", "1", "2"]
+
+
+def test_ddp_cpu_is_two_gloo_processes(compose_train) -> None:
+    cfg = compose_train("trainer=ddp_cpu")
+    assert cfg.trainer.accelerator == "cpu" and cfg.trainer.devices == 2
+    assert cfg.trainer.strategy in ("ddp_spawn", "ddp")
+
+
+def test_resume_argv_replays_the_runs_overrides(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    (run_dir / ".hydra").mkdir(parents=True)
+    (run_dir / "checkpoints").mkdir()
+    (run_dir / "checkpoints" / "last.ckpt").write_bytes(b"")
+    OmegaConf.save(
+        OmegaConf.create(["model=d", "trainer.max_steps=50", f"resume={run_dir}", "hparams_search=ablation"]),
+        run_dir / ".hydra" / "overrides.yaml",
+    )
+    argv = resume_argv(["train.py", f"resume={run_dir}", "trainer.max_steps=80"])
+    assert argv == [
+        "train.py",
+        "model=d",
+        "trainer.max_steps=50",
+        f"resume={run_dir}",
+        "trainer.max_steps=80",
+    ]
+    # No resume: unchanged.
+    assert resume_argv(["train.py", "model=d"]) == ["train.py", "model=d"]
+
+
+def test_resume_argv_rejects_a_missing_run(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError) as info:
+        resume_argv(["train.py", f"resume={tmp_path / 'nope'}"])
+    assert info.value.key == "resume"
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ConfigError, match=r"last\.ckpt"):
+        resume_argv(["train.py", f"resume={tmp_path / 'empty'}"])

@@ -1,0 +1,286 @@
+"""The UnDEMoN LightningModule: which nets exist, losses, gradients, lr schedule, guard, checkpoints."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+import torch
+from lightning.pytorch import Trainer
+from torch.utils.data import DataLoader, Dataset
+
+from undemon.config import LossConfig, ModelConfig, OptimConfig
+from undemon.errors import ConfigError, UndemonError
+from undemon.geometry import image_pyramid
+from undemon.model import NonFiniteLossError, StepDecay, UnDEMoN
+
+H, W = 64, 64
+NETS = {"d": ["dispnet"], "d_dis": ["dispnet", "disnet"], "d_dis_p": ["dispnet", "disnet", "posenet"]}
+
+
+def make_model(name: str = "d_dis_p", num_frames: int = 3, **kwargs) -> UnDEMoN:
+    cfg = ModelConfig(name=name, nets=list(NETS[name]), init_disp=0.03, **kwargs)
+    return UnDEMoN(cfg, height=H, width=W, num_frames=num_frames)
+
+
+def make_batch(b: int = 2, n_src: int = 2, seed: int = 0, h: int = H, w: int = W) -> dict:
+    g = torch.Generator().manual_seed(seed)
+    K = torch.tensor([[0.58 * w, 0.0, w / 2], [0.0, 1.92 * h, h / 2], [0.0, 0.0, 1.0]])
+    return {
+        "left": torch.rand(b, 3, h, w, generator=g),
+        "right": torch.rand(b, 3, h, w, generator=g),
+        "sources": torch.rand(b, n_src, 3, h, w, generator=g),
+        "K": K.expand(b, 3, 3).clone(),
+        "baseline": torch.full((b,), 0.54),
+        "index": torch.arange(b),
+    }
+
+
+def param_prefixes(model: UnDEMoN) -> set[str]:
+    return {name.split(".")[0] for name, _ in model.named_parameters()}
+
+
+@pytest.mark.parametrize("name", ["d", "d_dis", "d_dis_p"])
+def test_only_the_configured_nets_exist(name: str) -> None:
+    model = make_model(name)
+    assert param_prefixes(model) == set(NETS[name])
+    assert hasattr(model, "disnet") == ("disnet" in NETS[name])
+    assert hasattr(model, "posenet") == ("posenet" in NETS[name])
+    assert list(model.nets()) == NETS[name]
+    # Nothing is stored in the state dict but the nets' weights.
+    assert {k.split(".")[0] for k in model.state_dict()} == set(NETS[name])
+
+
+@pytest.mark.parametrize("name", ["d", "d_dis", "d_dis_p"])
+def test_one_param_group_per_net_with_its_lr_multiplier(name: str) -> None:
+    optim = OptimConfig(lr=2e-4, total_steps=10)
+    optim.lr_mult.disnet = 0.5
+    optim.lr_mult.posenet = 2.0
+    model = make_model(name, optim=optim)
+    opt_cfg = model.configure_optimizers()
+    optimizer = opt_cfg["optimizer"]
+    assert isinstance(optimizer, torch.optim.Adam)
+    groups = optimizer.param_groups
+    assert [g["name"] for g in groups] == NETS[name]
+    expected_lr = {"dispnet": 2e-4, "disnet": 1e-4, "posenet": 4e-4}
+    for group in groups:
+        net = getattr(model, group["name"])
+        assert {id(p) for p in group["params"]} == {id(p) for p in net.parameters()}
+        assert group["lr"] == pytest.approx(expected_lr[group["name"]])
+        assert group["betas"] == (0.9, 0.99)
+    assert opt_cfg["lr_scheduler"]["interval"] == "step"
+
+
+def test_lr_halves_at_three_and_four_fifths_of_max_steps() -> None:
+    model = make_model("d")
+    model._trainer = SimpleNamespace(max_steps=100, estimated_stepping_batches=float("inf"))
+    opt_cfg = model.configure_optimizers()
+    optimizer, scheduler = opt_cfg["optimizer"], opt_cfg["lr_scheduler"]["scheduler"]
+    lrs = []
+    for _ in range(100):
+        lrs.append(optimizer.param_groups[0]["lr"])
+        optimizer.step()
+        scheduler.step()
+    base = 1e-4
+    assert lrs[0] == pytest.approx(base) and lrs[59] == pytest.approx(base)
+    assert lrs[60] == pytest.approx(base / 2) and lrs[79] == pytest.approx(base / 2)
+    assert lrs[80] == pytest.approx(base / 4) and lrs[99] == pytest.approx(base / 4)
+    assert sorted(set(lrs), reverse=True) == pytest.approx([base, base / 2, base / 4])
+
+
+def test_lr_schedule_falls_back_to_the_estimated_steps() -> None:
+    model = make_model("d")
+    model._trainer = SimpleNamespace(max_steps=-1, estimated_stepping_batches=50)
+    assert model.total_steps() == 50
+    model._trainer = SimpleNamespace(max_steps=-1, estimated_stepping_batches=float("inf"))
+    with pytest.raises(UndemonError):
+        model.total_steps()
+    assert StepDecay([6, 8], 0.5)(7) == 0.5
+
+
+@pytest.mark.parametrize("name", ["d", "d_dis", "d_dis_p"])
+def test_loss_terms_per_model(name: str) -> None:
+    model = make_model(name)
+    total, logs = model.compute_losses(make_batch())
+    expected = {"L1ap", "Lds", "Llr", "total", "recon_bis"}
+    if "disnet" in NETS[name]:
+        expected |= {"L2ap", "recon_dis", "recon_combined"}
+    if "posenet" in NETS[name]:
+        expected |= {"L3ap"}
+    assert set(logs) == expected
+    assert total.ndim == 0 and torch.isfinite(total)
+    parts = sum(v for k, v in logs.items() if k.startswith("L"))
+    assert float(parts) == pytest.approx(float(total.detach()), rel=1e-5)
+
+
+def test_total_loss_reaches_every_parameter_of_the_three_nets() -> None:
+    torch.manual_seed(0)
+    model = make_model("d_dis_p")
+    total, _ = model.compute_losses(make_batch(b=2))
+    total.backward()
+    for name, p in model.named_parameters():
+        assert p.grad is not None, f"no gradient for {name}"
+        assert torch.isfinite(p.grad).all(), name
+    # DISNet's loss also trains DispNet (through the disparity channel) and the temporal loss trains it
+    # and PoseNet: every net gets a non-zero gradient.
+    for net in ("dispnet", "disnet", "posenet"):
+        norm = sum(float(p.grad.abs().sum()) for n, p in model.named_parameters() if n.startswith(net))
+        assert norm > 0, net
+
+
+def test_lambda_weights_switch_terms() -> None:
+    model = make_model("d_dis", loss=LossConfig(lambda_ap2=0.0))
+    _, logs = model.compute_losses(make_batch())
+    assert float(logs["L2ap"]) == 0.0
+
+
+def _constant_disparity(model: UnDEMoN, value: float) -> None:
+    def forward(x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        b, _, h, w = x.shape
+        return tuple(torch.full((b, 2, h // 2**s, w // 2**s), value) for s in range(4))
+
+    model.dispnet.forward = forward  # type: ignore[method-assign]
+
+
+def test_bilinear_sampler_reconstruction_uses_the_design_sign_convention() -> None:
+    """right(x) = left(x + k): the right view of a fronto-parallel plane at disparity k/W."""
+    k = 4
+    g = torch.Generator().manual_seed(0)
+    base = torch.rand(1, 3, H, W + k, generator=g)
+    batch = make_batch(b=1)
+    batch["left"], batch["right"] = base[..., :W], base[..., k : k + W]
+    good, bad = make_model("d"), make_model("d")
+    _constant_disparity(good, k / W)
+    _constant_disparity(bad, -k / W + 0.3)  # any other disparity
+    recon = good.reconstruct(batch)
+    assert torch.allclose(recon["bis_left"][..., k:], batch["left"][..., k:], atol=1e-5)
+    assert torch.allclose(recon["bis_right"][..., : W - k], batch["right"][..., : W - k], atol=1e-5)
+    _, logs_good = good.compute_losses(batch)
+    _, logs_bad = bad.compute_losses(batch)
+    assert float(logs_good["recon_bis"]) < 0.5 * float(logs_bad["recon_bis"])
+
+
+def test_temporal_warp_with_identity_motion_reproduces_the_source() -> None:
+    model = make_model("d_dis_p")
+    _constant_disparity(model, 0.05)
+    batch = make_batch(b=2)
+    model.posenet.forward = lambda x: torch.zeros(x.shape[0], 2, 6)  # type: ignore[method-assign]
+    disps = [torch.full((2, 1, H // 2**s, W // 2**s), 0.05) for s in range(4)]
+    warped, valid, n_src = model._temporal_warp(batch, disps, 4)
+    assert n_src == 2
+    sources = batch["sources"].flatten(0, 1)
+    for s, src in enumerate(image_pyramid(sources, 4)):
+        assert warped[s].shape == src.shape
+        assert valid[s].float().mean() > 0.9
+        assert torch.allclose(warped[s] * valid[s], src * valid[s], atol=1e-4)
+
+
+@pytest.mark.parametrize("name", ["d", "d_dis", "d_dis_p"])
+def test_reconstruct_keys_and_shapes(name: str) -> None:
+    model = make_model(name)
+    out = model.reconstruct(make_batch(b=2))
+    keys = {"target_left", "target_right", "bis_left", "bis_right", "disp_left", "disp_right"}
+    if "disnet" in NETS[name]:
+        keys |= {"dis_left", "dis_right"}
+    if "posenet" in NETS[name]:
+        keys |= {"temporal_target", "temporal_recon"}
+    assert set(out) == keys
+    for key, value in out.items():
+        assert not value.requires_grad
+        assert value.shape == ((2, 1, H, W) if key.startswith("disp") else (2, 3, H, W)), key
+
+
+def test_reconstruct_without_sources_skips_the_temporal_view() -> None:
+    batch = make_batch()
+    del batch["sources"]
+    assert "temporal_recon" not in make_model("d_dis_p").reconstruct(batch)
+
+
+def test_posenet_needs_two_frames() -> None:
+    with pytest.raises(ConfigError) as info:
+        make_model("d_dis_p", num_frames=1)
+    assert info.value.key == "data.num_frames"
+    make_model("d_dis", num_frames=1)
+
+
+# ------------------------------------------------------------------------------ with a Trainer
+class Batches(Dataset):
+    """Random training batches; the samples listed in ``nan`` have NaN images."""
+
+    def __init__(self, n: int, nan: set[int] = frozenset()) -> None:  # type: ignore[assignment]
+        self.n, self.nan = n, nan
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: int) -> dict:
+        sample = {k: v[0] for k, v in make_batch(b=1, seed=i).items()}
+        sample["index"] = torch.tensor(i)
+        if i in self.nan:
+            sample["left"] = torch.full_like(sample["left"], float("nan"))
+        return sample
+
+
+def _trainer(tmp_path: Path, steps: int) -> Trainer:
+    return Trainer(
+        max_steps=steps,
+        accelerator="cpu",
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        default_root_dir=tmp_path,
+        num_sanity_val_steps=0,
+    )
+
+
+def test_non_finite_steps_are_skipped(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    model = make_model("d", nonfinite_patience=3)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    loader = DataLoader(Batches(3, nan={0, 1}), batch_size=1)
+    trainer = _trainer(tmp_path, 2)
+    with caplog.at_level("WARNING", logger="undemon.model"):
+        trainer.fit(model, train_dataloaders=loader)
+    # Two NaN batches: both skipped (weights untouched), a warning naming each batch's samples.
+    assert all(torch.equal(before[k], v) for k, v in model.state_dict().items())
+    messages = [r.getMessage() for r in caplog.records if "non-finite" in r.getMessage()]
+    assert len(messages) == 2 and "sample indices [0]" in messages[0] and "sample indices [1]" in messages[1]
+    assert model._nonfinite_in_row == 2
+
+
+def test_non_finite_streak_aborts_with_a_clear_error(tmp_path: Path) -> None:
+    model = make_model("d", nonfinite_patience=2)
+    loader = DataLoader(Batches(4, nan={0, 1, 2, 3}), batch_size=1)
+    with pytest.raises(NonFiniteLossError, match="2 consecutive steps") as info:
+        _trainer(tmp_path, 4).fit(model, train_dataloaders=loader)
+    assert "model.nonfinite_patience" in str(info.value)
+    assert isinstance(info.value, UndemonError)
+
+
+def test_a_finite_step_resets_the_streak(tmp_path: Path) -> None:
+    model = make_model("d", nonfinite_patience=2)
+    # NaN, finite, NaN: never two in a row, so no abort (without the reset it would abort at batch 2).
+    loader = DataLoader(Batches(3, nan={0, 2}), batch_size=1)
+    _trainer(tmp_path, 3).fit(model, train_dataloaders=loader)
+    assert model._nonfinite_in_row == 1
+
+
+def test_checkpoint_loads_with_weights_only(tmp_path: Path) -> None:
+    model = make_model("d_dis_p")
+    trainer = _trainer(tmp_path, 1)
+    trainer.fit(model, train_dataloaders=DataLoader(Batches(2), batch_size=2))
+    path = tmp_path / "model.ckpt"
+    trainer.save_checkpoint(path)
+    ckpt = torch.load(path, weights_only=True)
+    hp = ckpt["hyper_parameters"]
+    assert type(hp) is dict and (hp["height"], hp["width"], hp["num_frames"]) == (H, W, 3)
+    assert set(hp["camera"]) >= {"fx", "fy", "cx", "cy", "baseline"}
+    assert hp["model"]["nets"] == NETS["d_dis_p"]
+    assert ckpt["lr_schedulers"] and ckpt["optimizer_states"]
+    restored = UnDEMoN.load_from_checkpoint(path, weights_only=True)
+    assert restored.cfg == model.cfg
+    for (k, a), (_, b) in zip(model.state_dict().items(), restored.state_dict().items(), strict=True):
+        assert torch.equal(a, b), k
+    assert math.isclose(restored.camera.baseline, model.camera.baseline)

@@ -1,0 +1,52 @@
+"""Train UnDEMoN 2.0: ``python train.py [overrides]`` (see conf/train.yaml and the README).
+
+A thin Hydra shim: the logic is :func:`undemon.train.run`. Errors the project raises on purpose
+(:class:`undemon.errors.UndemonError`: a config that cannot work, bad data, an aborted training) are
+printed as one ``error: ...`` line with exit status 1, without a traceback.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+# paths.root_dir defaults to this folder (conf/paths/default.yaml), wherever the command runs from.
+os.environ.setdefault("UNDEMON_ROOT", str(Path(__file__).resolve().parent))
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+from omegaconf import DictConfig
+
+import undemon.config  # noqa: F401  (registers the config schemas and resolvers)
+from undemon.errors import UndemonError
+from undemon.train import resume_argv, run
+
+
+def _fail(err: UndemonError) -> None:
+    print(f"error: {err}", file=sys.stderr, flush=True)
+    sys.exit(1)
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    try:
+        result = run(cfg)
+    except UndemonError as err:
+        if HydraConfig.get().mode == RunMode.MULTIRUN:
+            # Let the other sweep jobs run; Hydra reports the failed job at the end.
+            print(f"error: {err}", file=sys.stderr, flush=True)
+            raise
+        _fail(err)
+        return None
+    # The objective for sweepers.
+    return result.get("test", {}).get("abs_rel")
+
+
+if __name__ == "__main__":
+    try:
+        sys.argv = resume_argv(sys.argv)
+    except UndemonError as err:
+        _fail(err)
+    main()
