@@ -1,0 +1,352 @@
+"""Eigen-split evaluation cost: LiDAR ground-truth generation + depth metrics for 697 frames.
+
+What is measured (``eval`` section of ``benchmarks/results.json``), on the ``bench_eigen`` synthetic
+world (697 test frames in the KITTI raw layout, Velodyne scans + calibration):
+
+* ``gt_seconds``: :func:`undemon.eval.depth.generate_depth_map` for every test frame (reads the scan and
+  the date's calibration, projects, keeps the minimum depth per pixel) — what the test loader does per
+  sample with ``gt_source=velodyne``.
+* ``eval_seconds``: given the model's disparities (the model pass itself is excluded, as the issue
+  asks), :func:`~undemon.eval.depth.disparity_to_depth_at_gt` + :class:`~undemon.eval.depth.DepthMetrics`
+  ``update`` for every frame and one ``compute`` — what ``UnDEMoN._eval_step`` and
+  ``on_test_epoch_end`` do.
+* ``eigen_eval_seconds = gt_seconds + eval_seconds`` (issue target: ≤ 20 s on 2 cores).
+* ``gt_cache``: writing the GT of all frames with ``export_gt_depths`` and reading it back with
+  ``load_gt_depths`` (the cached path of later evaluations).
+* ``kitti_scale``: the same per-frame GT + metric cost on scans and images of real KITTI's size
+  (~120k points, 375x1242) written by hand with the synthetic module's writers, scaled to 697 frames:
+  the synthetic world's images are ~9x smaller than KITTI's, so its figure alone would flatter us.
+* ``prototype``: a faster GT generator (calibration parsed once per date, the 3x4 projection applied
+  to the xyz columns without building homogeneous coordinates, only in-image points kept before the
+  minimum-depth scatter), checked to produce identical maps.
+
+Peak memory: the child's peak RSS, and the ``tracemalloc`` peak of one frame's GT generation (numpy
+allocations are traced).
+
+    python benchmarks/bench_eval.py [--quick] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_common as bc
+
+#: Model resolution of the predictions fed to the evaluation (the paper's 256x512).
+PRED_SIZE = (256, 512)
+#: Distinct prediction maps cycled over the frames (697 maps at 256x512 would hold 365 MB for nothing).
+DISTINCT_PREDICTIONS = 16
+
+
+def _sources(raw_root: Path, split: Path, limit: int | None = None) -> list[Any]:
+    from undemon.data.kitti import parse_split_file
+    from undemon.eval.depth import GtLocation
+
+    entries = parse_split_file(split)
+    if limit is not None:
+        entries = entries[:limit]
+    return [GtLocation.from_entry(raw_root, e) for e in entries]
+
+
+def _predictions(height: int, width: int) -> list[Any]:
+    """Smooth positive disparities (fraction of width) standing in for the model's outputs."""
+    import torch
+    import torch.nn.functional as F
+
+    torch.manual_seed(0)
+    coarse = 0.01 + 0.05 * torch.rand(DISTINCT_PREDICTIONS, 1, height // 16, width // 16)
+    return list(F.interpolate(coarse, size=(height, width), mode="bilinear", align_corners=False)[:, 0])
+
+
+def generate_gt(sources: list[Any]) -> tuple[float, list[Any]]:
+    """Seconds and maps of :func:`generate_depth_map` over ``sources`` (the project's recipe)."""
+    from undemon.eval.depth import ground_truth_depth
+
+    started = time.perf_counter()
+    maps = [ground_truth_depth(s, "lidar_x") for s in sources]
+    return time.perf_counter() - started, maps
+
+
+def evaluate(
+    gts: list[Any], focal: list[float], baseline: list[float], preds: list[Any]
+) -> tuple[float, Any]:
+    """Seconds and metric values of the model's evaluation path over all frames."""
+    import torch
+
+    from undemon.eval.depth import DepthMetrics, disparity_to_depth_at_gt
+
+    started = time.perf_counter()
+    metric = DepthMetrics(crop="garg", min_depth=1e-3, max_depth=80.0)
+    for i, gt in enumerate(gts):
+        gt_t = torch.from_numpy(gt)
+        depth = disparity_to_depth_at_gt(preds[i % len(preds)], tuple(gt_t.shape), focal[i], baseline[i])
+        metric.update([depth], [gt_t])
+    values = {k: float(v) for k, v in metric.compute().items()}
+    return time.perf_counter() - started, values
+
+
+# ------------------------------------------------------------------------------------- prototype
+class FastDepthMaps:
+    """Prototype of a faster ``generate_depth_map`` with the same output.
+
+    * the calibration of a date is parsed once (the project re-reads both text files per frame);
+    * ``velo_to_image`` is applied as ``xyz @ M[:, :3].T + M[:, 3]`` on the three coordinate columns,
+      without concatenating a column of ones (one ``N,4`` float64 copy less);
+    * points outside the image are dropped before the scatter and the scatter writes into a flat
+      ``H·W`` map with ``np.minimum.at`` on linear indices (one index array instead of two).
+    """
+
+    def __init__(self) -> None:
+        self._matrices: dict[Path, tuple[Any, tuple[int, int]]] = {}
+
+    def _matrix(self, calib_dir: Path, cam: int) -> tuple[Any, tuple[int, int]]:
+        from undemon.data.kitti import load_raw_calib
+
+        key = Path(calib_dir) / str(cam)
+        if key not in self._matrices:
+            calib = load_raw_calib(calib_dir)
+            assert calib.Tr_velo_to_cam is not None and calib.image_size is not None
+            matrix = calib.projection(cam) @ calib.R_rect_00 @ calib.Tr_velo_to_cam
+            self._matrices[key] = (matrix, calib.image_size)
+        return self._matrices[key]
+
+    def __call__(self, calib_dir: Path, velo_path: Path, cam: int = 2) -> Any:
+        import numpy as np
+
+        from undemon.data.kitti import load_velodyne
+
+        matrix, (height, width) = self._matrix(calib_dir, cam)
+        points = load_velodyne(velo_path)
+        points = points[points[:, 0] >= 0, :3].astype(np.float64)
+        projected = points @ matrix[:, :3].T + matrix[:, 3]
+        u = np.round(projected[:, 0] / projected[:, 2]) - 1
+        v = np.round(projected[:, 1] / projected[:, 2]) - 1
+        inside = (u >= 0) & (v >= 0) & (u < width) & (v < height)
+        flat = np.full(height * width, np.inf)
+        index = v[inside].astype(np.int64) * width + u[inside].astype(np.int64)
+        np.minimum.at(flat, index, points[inside, 0])
+        flat[np.isinf(flat) | (flat < 0)] = 0.0
+        return flat.reshape(height, width).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------------- KITTI scale
+def write_kitti_scale_tree(root: Path, frames: int, points: int) -> tuple[Path, Path]:
+    """A raw tree of ``frames`` frames with KITTI-sized scans (``points`` points, 360°) and a 375x1242
+    calibration, written with the synthetic module's writers; returns ``(raw root, split file)``."""
+    import numpy as np
+
+    from undemon.data import synthetic as syn
+
+    rig = syn.make_rig(375, 1242)
+    date = "2011_09_26"
+    drive = f"{date}/{date}_drive_0001_sync"
+    raw = root / "raw"
+    syn.write_calib_file(raw / date / "calib_cam_to_cam.txt", syn.cam_to_cam_entries(rig))
+    syn.write_calib_file(raw / date / "calib_velo_to_cam.txt", syn.velo_to_cam_entries(rig))
+    rng = np.random.default_rng(0)
+    # KITTI's HDL-64: 64 beams from +2° to -24.8°, ranges mostly 5-80 m; reflectance in [0, 1].
+    for frame in range(frames):
+        azimuth = rng.uniform(-np.pi, np.pi, points)
+        elevation = np.deg2rad(rng.uniform(-24.8, 2.0, points))
+        distance = rng.uniform(3.0, 80.0, points)
+        xyz = np.stack(
+            [
+                distance * np.cos(elevation) * np.cos(azimuth),
+                distance * np.cos(elevation) * np.sin(azimuth),
+                distance * np.sin(elevation),
+            ],
+            axis=1,
+        )
+        scan = np.concatenate([xyz, rng.uniform(0, 1, (points, 1))], axis=1).astype(np.float32)
+        syn.write_velodyne_bin(raw / drive / "velodyne_points" / "data" / f"{frame:010d}.bin", scan)
+    split = raw / "splits" / "test_files.txt"
+    syn.write_text(split, "".join(f"{drive} {i:010d} l\n" for i in range(frames)))
+    return raw, split
+
+
+# ------------------------------------------------------------------------------------------ case
+def eval_case(
+    preset: str = "bench_eigen", limit: int | None = None, kitti_frames: int = 40, threads: int | None = None
+) -> dict[str, Any]:
+    """GT generation + evaluation of the preset's test split (a spawned child runs this)."""
+    import numpy as np
+    import torch
+
+    from undemon.data.kitti import load_raw_calib
+    from undemon.eval.depth import export_gt_depths, load_gt_depths
+
+    if threads:
+        torch.set_num_threads(threads)
+    started = time.perf_counter()
+    root = bc.synthetic_root(preset)
+    world_seconds = time.perf_counter() - started
+    raw = root / "raw"
+    sources = _sources(raw, raw / "splits" / "test_files.txt", limit)
+    calibs = {s.calib_dir: load_raw_calib(s.calib_dir) for s in sources}
+    focal = [float(calibs[s.calib_dir].projection(s.cam)[0, 0]) for s in sources]
+    baseline = [float(calibs[s.calib_dir].baseline) for s in sources]
+    preds = _predictions(*PRED_SIZE)
+
+    gt_seconds, gts = generate_gt(sources)
+    eval_seconds, metrics = evaluate(gts, focal, baseline, preds)
+    # Repeat once: the first pass also pays for page-cache misses and lazy imports.
+    gt_seconds_2, _ = generate_gt(sources)
+    eval_seconds_2, _ = evaluate(gts, focal, baseline, preds)
+    gt_best, eval_best = min(gt_seconds, gt_seconds_2), min(eval_seconds, eval_seconds_2)
+
+    tracemalloc.start()
+    generate_gt(sources[:1])
+    _, gt_frame_peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+
+    fast = FastDepthMaps()
+    t0 = time.perf_counter()
+    fast_maps = [fast(s.calib_dir, s.velo_path, s.cam) for s in sources]
+    fast_seconds = time.perf_counter() - t0
+    identical = all(np.array_equal(a, b) for a, b in zip(gts, fast_maps, strict=True))
+
+    with tempfile.TemporaryDirectory(prefix="undemon-bench-gt-") as tmp:
+        path = Path(tmp) / "gt_depths.npz"
+        t0 = time.perf_counter()
+        export_gt_depths(sources, path)
+        export_seconds = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        cached = load_gt_depths(path)
+        load_seconds = time.perf_counter() - t0
+        cache_bytes = path.stat().st_size
+    assert len(cached) == len(gts)
+
+    points = [int(s.velo_path.stat().st_size // 16) for s in sources[:20]]
+    result: dict[str, Any] = {
+        "preset": preset,
+        "frames": len(sources),
+        "gt_shape": list(gts[0].shape),
+        "points_per_scan": float(np.mean(points)),
+        "pred_size": list(PRED_SIZE),
+        "world_seconds": world_seconds,
+        "gt_seconds": gt_best,
+        "eval_seconds": eval_best,
+        "gt_seconds_runs": [gt_seconds, gt_seconds_2],
+        "eval_seconds_runs": [eval_seconds, eval_seconds_2],
+        "eigen_eval_seconds": gt_best + eval_best,
+        "metrics_of_stand_in_predictions": metrics,
+        "gt_frame_tracemalloc_peak_mb": gt_frame_peak / 2**20,
+        "gt_cache": {
+            "export_seconds": export_seconds,
+            "load_seconds": load_seconds,
+            "bytes": cache_bytes,
+            "cached_eigen_eval_seconds": load_seconds + eval_best,
+        },
+        "prototype": {
+            "gt_seconds": fast_seconds,
+            "speedup": gt_best / fast_seconds,
+            "identical_maps": identical,
+            "eigen_eval_seconds": fast_seconds + eval_best,
+        },
+        "peak_rss_mb": round(bc.peak_rss_mb(), 1),
+    }
+    if kitti_frames:
+        result["kitti_scale"] = _kitti_scale(kitti_frames, focal[0], baseline[0], fast)
+    return result
+
+
+def _kitti_scale(frames: int, focal: float, baseline: float, fast: FastDepthMaps) -> dict[str, Any]:
+    """Per-frame GT + evaluation cost at real KITTI's scan and image size, scaled to 697 frames."""
+    import numpy as np
+
+    with tempfile.TemporaryDirectory(prefix="undemon-bench-kitti-") as tmp:
+        raw, split = write_kitti_scale_tree(Path(tmp), frames, points=120_000)
+        sources = _sources(raw, split)
+        gt_seconds, gts = generate_gt(sources)
+        eval_seconds, _ = evaluate(gts, [focal] * frames, [baseline] * frames, _predictions(*PRED_SIZE))
+        t0 = time.perf_counter()
+        fast_maps = [fast(s.calib_dir, s.velo_path, s.cam) for s in sources]
+        fast_seconds = time.perf_counter() - t0
+        identical = all(np.array_equal(a, b) for a, b in zip(gts, fast_maps, strict=True))
+    scale = 697 / frames
+    return {
+        "frames_measured": frames,
+        "gt_shape": list(gts[0].shape),
+        "points_per_scan": 120_000,
+        "gt_seconds_697": gt_seconds * scale,
+        "eval_seconds_697": eval_seconds * scale,
+        "eigen_eval_seconds_697": (gt_seconds + eval_seconds) * scale,
+        "prototype_gt_seconds_697": fast_seconds * scale,
+        "prototype_identical_maps": identical,
+    }
+
+
+def run(quick: bool = False, repeats: int | None = None) -> dict[str, Any]:
+    """The topic's figures (``repeats`` is unused: the case runs its two passes)."""
+    import torch
+
+    del repeats
+    if quick:
+        case = bc.run_isolated("bench_eval:eval_case", inline=True, preset="tiny", kitti_frames=2)
+    else:
+        case = bc.run_isolated("bench_eval:eval_case", preset="bench_eigen", threads=torch.get_num_threads())
+    return {"case": case, "eigen_eval_seconds": case.get("eigen_eval_seconds")}
+
+
+def print_tables(result: dict[str, Any]) -> None:
+    c = result["case"]
+    if "error" in c:
+        print(f"eval: {c['error']}")
+        return
+    rows = [
+        [
+            f"{c['preset']} ({c['frames']} frames, GT {c['gt_shape'][0]}x{c['gt_shape'][1]})",
+            c["gt_seconds"],
+            c["eval_seconds"],
+            c["eigen_eval_seconds"],
+            c["prototype"]["gt_seconds"],
+            c["prototype"]["identical_maps"],
+            c["peak_rss_mb"],
+        ],
+    ]
+    k = c.get("kitti_scale")
+    if k:
+        rows.append(
+            [
+                f"KITTI size ({k['frames_measured']} frames x {697 / k['frames_measured']:.1f}, GT "
+                f"{k['gt_shape'][0]}x{k['gt_shape'][1]})",
+                k["gt_seconds_697"],
+                k["eval_seconds_697"],
+                k["eigen_eval_seconds_697"],
+                k["prototype_gt_seconds_697"],
+                k["prototype_identical_maps"],
+                "-",
+            ]
+        )
+    bc.print_table(
+        "Eigen evaluation (GT from Velodyne + metrics; model pass excluded)",
+        ["data", "GT s", "eval s", "GT+eval s", "prototype GT s", "identical", "peak RSS MB"],
+        rows,
+    )
+    g = c["gt_cache"]
+    print(
+        f"GT cache: export {bc.fmt(g['export_seconds'])} s, load {bc.fmt(g['load_seconds'])} s "
+        f"({g['bytes'] / 2**20:.1f} MiB); cached GT + eval = {bc.fmt(g['cached_eigen_eval_seconds'])} s; "
+        f"one frame's GT tracemalloc peak {bc.fmt(c['gt_frame_tracemalloc_peak_mb'])} MiB\n"
+    )
+
+
+def main() -> None:
+    parser = bc.base_parser(__doc__.splitlines()[0])
+    args = parser.parse_args()
+    result = run(quick=args.quick, repeats=args.repeats)
+    result["command"] = bc.command_line()
+    print_tables(result)
+    if args.json:
+        bc.write_json_atomic(args.json, result)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,624 @@
+"""Training-step cost of ``d``, ``d_dis``, ``d_dis_p`` against the bare networks, plus loss prototypes.
+
+What is measured (``train`` section of ``benchmarks/results.json``):
+
+* **full step**: the real Lightning loop — ``Trainer.fit`` of :class:`undemon.model.UnDEMoN` with the
+  real :class:`~undemon.data.datamodule.KittiDataModule` hooks, so every step includes the batch
+  transfer, the on-device augmentation (``on_after_batch_transfer``), ``training_step`` (all losses and
+  warps, the non-finite check, ``self.log_dict``), backward, Adam, the lr scheduler and the loop's own
+  bookkeeping. The Trainer has the recipe's TensorBoard logger (in a temp dir, ``log_every_n_steps``
+  of the recipe) but no checkpointing, progress bar, model summary or validation. The batch is a real
+  un-augmented training batch of the synthetic world, decoded once and fed from memory, so the figure
+  is the step alone; the loader is measured by ``bench_loader.py`` (and ``loader=real`` here runs the
+  same loop with the real DataLoader to show the end-to-end effect).
+* **bare**: the same nets' forward + backward with a trivial loss (sum of the output means), on inputs
+  of the same shapes (DispNet ``B,3,H,W``, DISNet ``2B,4,H,W``, PoseNet ``B,3n,H,W``), timed inside the
+  same process right after every full step (a callback), so each full/bare pair sees the same machine
+  load. ``optimizer``: one Adam step over parameters of the same shapes, timed the same way.
+* ``overhead = median(full) / median(bare)`` — the issue's "full step ≤ 1.25x bare forward+backward".
+  ``overhead_vs_bare_plus_adam`` also counts the optimizer step as unavoidable work.
+
+Prototypes (``prototypes`` section, each checked numerically against the project's function):
+a fused SSIM (one ``avg_pool2d`` over the 5 stacked moment maps instead of 5 calls) and a row-warp via
+a 1-D gather (``warp_horizontal`` without ``grid_sample``).
+
+    python benchmarks/bench_train.py [--quick] [--models d,d_dis,d_dis_p] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_common as bc
+
+MODELS = ("d", "d_dis", "d_dis_p")
+#: The default synthetic recipe (conf/experiment/synthetic.yaml) trains at 64x128 with batch 8; the
+#: paper trains at 256x512.
+DEFAULT_SIZE = (64, 128)
+PAPER_SIZE = (256, 512)
+
+
+# ------------------------------------------------------------------------------------------ config
+def compose_config(overrides: list[str]) -> Any:
+    """The composed ``train`` config (Hydra compose API) with ``overrides``, as ``python train.py``
+    would see it (``experiment=synthetic`` is the default recipe)."""
+    from hydra import compose, initialize_config_dir
+
+    import undemon.config  # noqa: F401  (registers the schema and resolvers)
+
+    with initialize_config_dir(config_dir=str(bc.REPO_ROOT / "conf"), version_base="1.3"):
+        return compose("train", overrides=[f"paths.root_dir={bc.REPO_ROOT}", *overrides])
+
+
+def data_config(
+    preset: str,
+    height: int,
+    width: int,
+    batch_size: int,
+    model: str = "d_dis_p",
+    extra: list[str] | None = None,
+) -> tuple[Any, Any, Any]:
+    """``(DataConfig, ModelConfig, composed cfg)`` of the recipe at the given size, reading the benchmark
+    world of ``preset``."""
+    from undemon.config import ModelConfig, to_dataclass
+    from undemon.data.datamodule import DataConfig
+
+    root = bc.synthetic_root(preset)
+    cfg = compose_config(
+        [
+            f"model={model}",
+            f"data.root={root}",
+            f"data.synthetic.preset={preset}",
+            f"data.height={height}",
+            f"data.width={width}",
+            f"data.batch_size={batch_size}",
+            *(extra or []),
+        ]
+    )
+    return to_dataclass(cfg.data, DataConfig), to_dataclass(cfg.model, ModelConfig), cfg
+
+
+def first_batch(data_cfg: Any) -> dict[str, Any]:
+    """The first ``batch_size`` training samples, collated, not augmented (CPU).
+
+    Samples repeat cyclically when the split is shorter than the batch (the ``tiny`` world used by the
+    smoke and GPU runs has 4 training samples); the datamodule is built with batch 1 for that reason.
+    """
+    import dataclasses
+
+    from undemon.data.datamodule import KittiDataModule
+    from undemon.data.kitti import collate
+
+    dm = KittiDataModule(dataclasses.replace(data_cfg, batch_size=1))
+    dm.setup("fit")
+    dataset = dm.datasets["train"]
+    return collate([dataset[i % len(dataset)] for i in range(data_cfg.batch_size)])
+
+
+# -------------------------------------------------------------------------------------- bare nets
+class RepeatBatch:
+    """An iterable yielding the same batch ``length`` times (a plain list would be taken by Lightning
+    for a collection of dataloaders)."""
+
+    def __init__(self, batch: dict[str, Any], length: int) -> None:
+        self.batch = batch
+        self.length = length
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __iter__(self) -> Any:
+        return (self.batch for _ in range(self.length))
+
+
+def bare_inputs(model: Any, batch: dict[str, Any]) -> dict[str, Any]:
+    """Inputs of the nets' bare forward, shaped as in ``UnDEMoN.compute_losses``."""
+    import torch
+
+    left, right = batch["left"], batch["right"]
+    inputs: dict[str, Any] = {"dispnet": left}
+    if model.has_disnet:
+        disp = torch.full_like(left[:, :1], 0.03)
+        inputs["disnet"] = torch.cat((torch.cat((right, disp), 1), torch.cat((left, disp), 1)))
+    if model.has_posenet:
+        inputs["posenet"] = torch.cat((left, batch["sources"].flatten(1, 2)), dim=1)
+    return inputs
+
+
+def bare_step(model: Any, inputs: dict[str, Any], autocast_dtype: Any = None) -> None:
+    """Forward + backward of every net with a trivial loss, then drop the gradients.
+
+    ``autocast_dtype`` (e.g. ``torch.bfloat16``) runs the forward under autocast, as the Trainer's
+    ``bf16-mixed`` precision does for the full step, so the two stay comparable.
+    """
+    import contextlib
+
+    import torch
+
+    device_type = next(model.parameters()).device.type
+    autocast = (
+        torch.autocast(device_type, dtype=autocast_dtype)
+        if autocast_dtype is not None
+        else contextlib.nullcontext()
+    )
+    with torch.enable_grad(), autocast:
+        loss = 0.0
+        for name, net in model.nets().items():
+            out = net(inputs[name])
+            outs = out if isinstance(out, (tuple, list)) else (out,)
+            loss = loss + sum(o.float().mean() for o in outs)
+        loss.backward()  # type: ignore[union-attr]
+    for p in model.parameters():
+        p.grad = None
+
+
+def make_shadow_adam(model: Any) -> Any:
+    """An Adam over fresh tensors shaped like the model's parameters, with gradients, so its step costs
+    what the real one costs without touching the weights being trained."""
+    import torch
+
+    params = [torch.zeros_like(p, requires_grad=True) for p in model.parameters()]
+    for p in params:
+        p.grad = torch.randn_like(p) * 1e-3
+    cfg = model.cfg.optim
+    return torch.optim.Adam(params, lr=cfg.lr, betas=tuple(cfg.betas), eps=cfg.eps)
+
+
+# ------------------------------------------------------------------------------------ train case
+def train_case(
+    model_name: str,
+    height: int,
+    width: int,
+    batch_size: int,
+    steps: int,
+    warmup: int,
+    preset: str = "default",
+    loader: str = "cached",
+    channels_last: bool = False,
+    precision: str = "32-true",
+    threads: int | None = None,
+    accelerator: str = "cpu",
+    compile_nets: bool = False,
+) -> dict[str, Any]:
+    """Full steps (Trainer) interleaved with bare forward+backward steps; one spawned child runs this.
+
+    ``loader="cached"`` feeds one decoded batch from memory; ``"real"`` uses the datamodule's real
+    DataLoader (workers decode PNGs while the step runs), bare steps are then skipped.
+    ``channels_last``, ``precision`` (a Lightning precision string) and ``compile_nets`` (each net wrapped
+    in ``torch.compile``) are the model-level switches the issue asks about; ``accelerator="gpu"`` runs
+    on the first CUDA device (``benchmarks/bench_gpu.py``).
+    """
+    import torch
+    from lightning.pytorch import Callback, Trainer, seed_everything
+    from lightning.pytorch.loggers import TensorBoardLogger
+
+    from undemon.data.datamodule import KittiDataModule
+    from undemon.model import UnDEMoN
+
+    if threads:
+        torch.set_num_threads(threads)
+    warnings.filterwarnings("ignore")  # Lightning's "few workers" / "no val" advice is not the point here
+    seed_everything(0, workers=True)
+    data_cfg, model_cfg, cfg = data_config(preset, height, width, batch_size, model_name)
+    batch = first_batch(data_cfg)
+    rss_data = bc.peak_rss_mb()
+    model = UnDEMoN(model=model_cfg, height=height, width=width, num_frames=data_cfg.num_frames)
+    on_gpu = accelerator == "gpu"
+    device = torch.device("cuda" if on_gpu else "cpu")
+    model = model.to(device)
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    if compile_nets:
+        for name, net in model.nets().items():
+            setattr(model, name, torch.compile(net))
+    autocast_dtype = torch.bfloat16 if precision.startswith("bf16") else None
+    autocast_dtype = torch.float16 if precision.startswith("16") else autocast_dtype
+    total_steps = warmup + steps
+
+    def sync() -> None:
+        if on_gpu:
+            torch.cuda.synchronize()
+
+    class CachedBatchModule(KittiDataModule):
+        """The real datamodule (its augmentation hook included) fed one decoded batch from memory."""
+
+        def prepare_data(self) -> None:
+            pass
+
+        def setup(self, stage: str | None = None) -> None:
+            if loader == "real":
+                super().setup(stage)
+
+        def train_dataloader(self) -> Any:
+            if loader == "real":
+                return super().train_dataloader()
+            return RepeatBatch(batch, total_steps + 1)
+
+        def val_dataloader(self) -> Any:
+            return []
+
+    inputs = bare_inputs(model, {k: v.to(device) if hasattr(v, "to") else v for k, v in batch.items()})
+    shadow = make_shadow_adam(model)
+    # Bare-only peak first: ru_maxrss only grows, so measuring bare before the first full step
+    # separates the two peaks.
+    if on_gpu:
+        torch.cuda.reset_peak_memory_stats()
+    bare_step(model, inputs, autocast_dtype)
+    sync()
+    rss_bare = bc.peak_rss_mb()
+    gpu_bare = torch.cuda.max_memory_allocated() / 2**20 if on_gpu else None
+    if on_gpu:
+        torch.cuda.reset_peak_memory_stats()
+
+    class Interleave(Callback):
+        """Times each full iteration (batch end to batch end, excluding the bare/optimizer probes)."""
+
+        def __init__(self) -> None:
+            self.full: list[float] = []
+            self.bare: list[float] = []
+            self.adam: list[float] = []
+            self.resumed: float | None = None
+
+        def on_train_batch_end(self, trainer: Any, pl_module: Any, outputs: Any, b: Any, idx: int) -> None:
+            sync()
+            now = time.perf_counter()
+            if self.resumed is not None:
+                self.full.append(now - self.resumed)
+            if loader == "cached":
+                t0 = time.perf_counter()
+                bare_step(pl_module, bare_inputs(pl_module, b), autocast_dtype)
+                sync()
+                t1 = time.perf_counter()
+                shadow.step()
+                sync()
+                t2 = time.perf_counter()
+                self.bare.append(t1 - t0)
+                self.adam.append(t2 - t1)
+            self.resumed = time.perf_counter()
+
+    timer = Interleave()
+    with tempfile.TemporaryDirectory(prefix="undemon-bench-") as tmp:
+        trainer = Trainer(
+            accelerator=accelerator,
+            devices=1,
+            precision=precision,
+            max_steps=total_steps,
+            logger=TensorBoardLogger(tmp, name="tb", version=""),
+            log_every_n_steps=int(cfg.trainer.log_every_n_steps),
+            callbacks=[timer],
+            enable_checkpointing=False,
+            enable_progress_bar=False,
+            enable_model_summary=False,
+            limit_val_batches=0,
+            num_sanity_val_steps=0,
+            deterministic=False,
+            default_root_dir=tmp,
+        )
+        started = time.perf_counter()
+        trainer.fit(model, datamodule=CachedBatchModule(data_cfg))
+        fit_seconds = time.perf_counter() - started
+    rss_full = bc.peak_rss_mb()
+    gpu_full = torch.cuda.max_memory_allocated() / 2**20 if on_gpu else None
+
+    # The first `warmup` full intervals include allocator growth and one-off setup.
+    full = bc.Timing(timer.full[warmup - 1 :] if warmup else timer.full)
+    result: dict[str, Any] = {
+        "model": model_name,
+        "size": [height, width],
+        "batch": batch_size,
+        "loader": loader,
+        "channels_last": channels_last,
+        "precision": precision,
+        "threads": torch.get_num_threads(),
+        "steps_timed": len(full.samples),
+        "global_step": int(trainer.global_step),
+        "fit_seconds": fit_seconds,
+        "full": full.summary(),
+        "steps_per_s": 1.0 / full.median,
+        "samples_per_s": batch_size / full.median,
+        "peak_rss_mb_data": round(rss_data, 1),
+        "peak_rss_mb_bare": round(rss_bare, 1),
+        "peak_rss_mb_full": round(rss_full, 1),
+        "accelerator": accelerator,
+        "compile": compile_nets,
+        "device": torch.cuda.get_device_name(0) if on_gpu else bc.cpu_model(),
+        "gpu_peak_mb_bare": gpu_bare,
+        "gpu_peak_mb_full": gpu_full,
+    }
+    if loader == "cached":
+        bare = bc.Timing(timer.bare[warmup:] or timer.bare)
+        adam = bc.Timing(timer.adam[warmup:] or timer.adam)
+        result.update(
+            bare=bare.summary(),
+            adam=adam.summary(),
+            overhead=full.median / bare.median,
+            overhead_vs_bare_plus_adam=full.median / (bare.median + adam.median),
+            # Pairwise ratio: each full step against the bare step right after it.
+            overhead_pairwise_median=bc.Timing(
+                [f / b for f, b in zip(timer.full[warmup:], timer.bare[warmup + 1 :], strict=False)] or [0.0]
+            ).median,
+        )
+    return result
+
+
+# ------------------------------------------------------------------------------------- prototypes
+def fused_ssim(x: Any, y: Any) -> Any:
+    """SSIM map (valid 3x3 box window) with one pooling call over the five stacked moment maps.
+
+    Same maths as :func:`undemon.losses.ssim` (``padding="valid"``): ``μx, μy, E[x²], E[y²], E[xy]``
+    from one ``avg_pool2d`` of a ``5B,C,H,W`` stack, so the 5 separate pooling kernels (and their 5
+    backward kernels) become one of each.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    from undemon.losses import SSIM_C1, SSIM_C2
+
+    b = x.shape[0]
+    moments = F.avg_pool2d(torch.cat((x, y, x * x, y * y, x * y)), kernel_size=3, stride=1)
+    mu_x, mu_y, e_xx, e_yy, e_xy = moments.split(b)
+    mu_xx, mu_yy, mu_xy = mu_x * mu_x, mu_y * mu_y, mu_x * mu_y
+    num = (2 * mu_xy + SSIM_C1) * (2 * (e_xy - mu_xy) + SSIM_C2)
+    den = (mu_xx + mu_yy + SSIM_C1) * (e_xx - mu_xx + e_yy - mu_yy + SSIM_C2)
+    return num / den
+
+
+def gather_warp_horizontal(img: Any, disp: Any) -> Any:
+    """``warp_horizontal(img, disp, "zeros")`` as an explicit 2-tap linear interpolation along rows.
+
+    Column ``x + d·W`` is split into ``floor`` and fraction; the two neighbours are read with
+    ``torch.gather`` from a zero-padded copy (so samples within 1 px outside ramp to 0, beyond read 0,
+    as ``grid_sample``'s zeros padding with ``align_corners=True``). No permute/reshape to height-1
+    images and no 2-D grid, and the backward is two scatter-adds instead of ``grid_sampler_2d_backward``.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    b, c, h, w = img.shape
+    x = torch.arange(w, device=img.device, dtype=img.dtype) + disp * w  # B,1,H,W
+    x0 = torch.floor(x)
+    frac = x - x0
+    # Padded column index: image column k sits at k + 1; clamp to the pad columns 0 and w + 1, which hold
+    # zeros, so any sample beyond the ramp reads 0.
+    i0 = (x0 + 1).clamp(0, w + 1).long()
+    i1 = (x0 + 2).clamp(0, w + 1).long()
+    padded = F.pad(img, (1, 1))
+    v0 = torch.gather(padded, 3, i0.expand(b, c, h, w))
+    v1 = torch.gather(padded, 3, i1.expand(b, c, h, w))
+    return v0 * (1 - frac) + v1 * frac
+
+
+def prototype_case(
+    height: int, width: int, batch: int, repeats: int, threads: int | None = None
+) -> dict[str, Any]:
+    """SSIM and warp prototypes vs the project's functions: forward+backward time and max deviation.
+
+    Shapes are those of one scale-0 stereo term of ``compute_losses`` (``2B,3,H,W`` images and a
+    ``2B,1,H,W`` disparity) at ``height x width``.
+    """
+    import torch
+
+    from undemon.geometry import warp_horizontal
+    from undemon.losses import ssim
+
+    if threads:
+        torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    n = 2 * batch
+    x = torch.rand(n, 3, height, width)
+    y = (x + 0.1 * torch.randn_like(x)).clamp(0, 1)
+    # Disparities up to 30 % of the width, so many samples leave the image (tests the padding).
+    disp = (0.3 * torch.rand(n, 1, height, width)).requires_grad_()
+
+    def fwd_bwd(fn: Any, *args: Any) -> Any:
+        def run() -> None:
+            out = fn(*args)
+            out.mean().backward()
+            for a in args:
+                if a.grad is not None:
+                    a.grad = None
+
+        return run
+
+    out: dict[str, Any] = {"size": [height, width], "batch": n}
+    xg, yg = x.clone().requires_grad_(), y.clone().requires_grad_()
+    ref, new = ssim(xg, yg), fused_ssim(xg, yg)
+    g_ref = torch.autograd.grad(ref.sum(), (xg, yg))
+    g_new = torch.autograd.grad(new.sum(), (xg, yg))
+    t_ref = bc.time_calls(fwd_bwd(ssim, xg, yg), repeats=repeats, warmup=1)
+    t_new = bc.time_calls(fwd_bwd(fused_ssim, xg, yg), repeats=repeats, warmup=1)
+    out["ssim"] = {
+        "reference": t_ref.summary(),
+        "fused": t_new.summary(),
+        "speedup": t_ref.median / t_new.median,
+        "max_abs_diff": float((ref - new).abs().max()),
+        "max_abs_grad_diff": max(float((a - b).abs().max()) for a, b in zip(g_ref, g_new, strict=True)),
+    }
+    src = x.clone().requires_grad_()
+    ref, new = warp_horizontal(src, -disp), gather_warp_horizontal(src, -disp)
+    g_ref = torch.autograd.grad(ref.sum(), (src, disp))
+    g_new = torch.autograd.grad(new.sum(), (src, disp))
+    t_ref = bc.time_calls(fwd_bwd(lambda a, d: warp_horizontal(a, -d), src, disp), repeats=repeats, warmup=1)
+    t_new = bc.time_calls(
+        fwd_bwd(lambda a, d: gather_warp_horizontal(a, -d), src, disp), repeats=repeats, warmup=1
+    )
+    out["warp_horizontal"] = {
+        "reference": t_ref.summary(),
+        "gather": t_new.summary(),
+        "speedup": t_ref.median / t_new.median,
+        "max_abs_diff": float((ref - new).abs().max()),
+        "max_abs_grad_diff": max(float((a - b).abs().max()) for a, b in zip(g_ref, g_new, strict=True)),
+    }
+    return out
+
+
+# -------------------------------------------------------------------------------------------- run
+def run(
+    quick: bool = False, repeats: int | None = None, models: list[str] | None = None, paper_size: bool = True
+) -> dict[str, Any]:
+    """All cases of this topic; returns the ``train`` results section."""
+    import torch
+
+    threads = torch.get_num_threads()
+    preset = "tiny" if quick else "default"
+    steps = repeats or (2 if quick else 12)
+    warmup = 1 if quick else 3
+    batch = 2 if quick else 8
+    h, w = DEFAULT_SIZE
+    chosen = models or (["d_dis_p"] if quick else list(MODELS))
+    cases: dict[str, Any] = {}
+    common = {"steps": steps, "warmup": warmup, "preset": preset, "threads": threads, "inline": quick}
+    for name in chosen:
+        cases[f"{name}@{h}x{w}b{batch}"] = bc.run_isolated(
+            "bench_train:train_case", model_name=name, height=h, width=w, batch_size=batch, **common
+        )
+    if not quick:
+        # The model-level switches the issue asks about, on the full model at the default size.
+        key = f"d_dis_p@{h}x{w}b{batch}"
+        cases[key + "+channels_last"] = bc.run_isolated(
+            "bench_train:train_case",
+            model_name="d_dis_p",
+            height=h,
+            width=w,
+            batch_size=batch,
+            channels_last=True,
+            **common,
+        )
+        cases[key + "+bf16-mixed"] = bc.run_isolated(
+            "bench_train:train_case",
+            model_name="d_dis_p",
+            height=h,
+            width=w,
+            batch_size=batch,
+            precision="bf16-mixed",
+            **common,
+        )
+        cases[key + "+real_loader"] = bc.run_isolated(
+            "bench_train:train_case",
+            model_name="d_dis_p",
+            height=h,
+            width=w,
+            batch_size=batch,
+            loader="real",
+            **common,
+        )
+        if paper_size:
+            ph, pw = PAPER_SIZE
+            cases[f"d_dis_p@{ph}x{pw}b4"] = bc.run_isolated(
+                "bench_train:train_case",
+                model_name="d_dis_p",
+                height=ph,
+                width=pw,
+                batch_size=4,
+                steps=max(3, steps // 3),
+                warmup=2,
+                preset=preset,
+                threads=threads,
+            )
+    prototypes = {
+        f"{h}x{w}b{batch}": bc.run_isolated(
+            "bench_train:prototype_case",
+            inline=quick,
+            height=h,
+            width=w,
+            batch=batch,
+            repeats=3 if quick else 20,
+            threads=threads,
+        )
+    }
+    if not quick:
+        prototypes["256x512b4"] = bc.run_isolated(
+            "bench_train:prototype_case", height=256, width=512, batch=4, repeats=10, threads=threads
+        )
+    headline = cases.get(f"d_dis_p@{h}x{w}b{batch}", {})
+    return {
+        "cases": cases,
+        "prototypes": prototypes,
+        "headline_case": f"d_dis_p@{h}x{w}b{batch}",
+        "step_overhead_d_dis_p": headline.get("overhead"),
+    }
+
+
+def print_tables(result: dict[str, Any]) -> None:
+    rows = []
+    for key, case in result["cases"].items():
+        if "error" in case:
+            rows.append([key, "error"] + ["-"] * 7)
+            continue
+        rows.append(
+            [
+                key,
+                case["full"]["median_s"] * 1e3,
+                case.get("bare", {}).get("median_s", float("nan")) * 1e3,
+                case.get("adam", {}).get("median_s", float("nan")) * 1e3,
+                case.get("overhead"),
+                case.get("overhead_vs_bare_plus_adam"),
+                case["samples_per_s"],
+                case["steps_timed"],
+                case["peak_rss_mb_full"],
+            ]
+        )
+    bc.print_table(
+        "Training step: full (Trainer: augmentation + losses + backward + Adam + logging) vs bare nets",
+        [
+            "case",
+            "full ms",
+            "bare f+b ms",
+            "adam ms",
+            "full/bare",
+            "full/(bare+adam)",
+            "samples/s",
+            "n",
+            "peak RSS MB",
+        ],
+        rows,
+    )
+    for key, case in result["cases"].items():
+        if "error" in case:
+            print(f"{key}: {case['error'].splitlines()[0]}")
+    rows = []
+    for key, proto in result["prototypes"].items():
+        if "error" in proto:
+            rows.append([key, "error", "-", "-", "-", "-"])
+            continue
+        for op, impl in (("ssim", "fused"), ("warp_horizontal", "gather")):
+            p = proto[op]
+            rows.append(
+                [
+                    f"{op} {key}",
+                    p["reference"]["median_s"] * 1e3,
+                    p[impl]["median_s"] * 1e3,
+                    p["speedup"],
+                    p["max_abs_diff"],
+                    p["max_abs_grad_diff"],
+                ]
+            )
+    bc.print_table(
+        "Loss prototypes (forward + backward of one scale-0 stereo term)",
+        ["op", "project ms", "prototype ms", "speed-up", "max|Δ| out", "max|Δ| grad"],
+        rows,
+    )
+
+
+def main() -> None:
+    parser = bc.base_parser(__doc__.splitlines()[0])
+    parser.add_argument("--models", default=None, help="comma-separated subset of d,d_dis,d_dis_p")
+    parser.add_argument("--no-paper-size", action="store_true", help="skip the 256x512 case")
+    args = parser.parse_args()
+    models = args.models.split(",") if args.models else None
+    result = run(quick=args.quick, repeats=args.repeats, models=models, paper_size=not args.no_paper_size)
+    result["command"] = bc.command_line()
+    print_tables(result)
+    if args.json:
+        bc.write_json_atomic(args.json, result)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,98 @@
+"""Smoke test of ``benchmarks/``: every topic runs end to end at ``--quick`` size, so the scripts never rot.
+
+Nothing here asserts a timing (the figures of a quick run on a shared machine mean nothing); only that
+each script runs, fills the keys ``results.json`` promises and prints its tables.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCH_DIR = Path(__file__).resolve().parents[1] / "benchmarks"
+HEADLINE_KEYS = (
+    "dispnet_matmul_fraction",
+    "step_overhead_d_dis_p",
+    "loader_over_step_rate",
+    "eigen_eval_seconds",
+)
+
+
+@pytest.fixture
+def bench(monkeypatch: pytest.MonkeyPatch, tiny_dataset: Path):
+    """The benchmark modules importable, with the ``tiny`` preset pointed at the session's world."""
+    monkeypatch.syspath_prepend(str(BENCH_DIR))
+    import bench_common
+
+    monkeypatch.setitem(bench_common.WORLD_OVERRIDES, "tiny", tiny_dataset)
+    return bench_common
+
+
+def test_run_all_quick_writes_every_headline_key(
+    bench, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import run_all
+
+    out = tmp_path / "results.json"
+    monkeypatch.setattr(sys, "argv", ["run_all.py", "--quick", "--out", str(out)])
+    run_all.main()
+
+    results = json.loads(out.read_text())
+    for key in HEADLINE_KEYS:
+        assert isinstance(results[key], float), key
+        assert results["targets"][key]["met"] in (True, False)
+    assert set(results["nets"]["nets"]) == {"dispnet", "disnet", "posenet"}
+    assert results["nets"]["nets"]["dispnet"]["params"] == 8_003_016
+    assert "error" not in results["train"]["cases"]["d_dis_p@64x128b2"]
+    # The prototypes must agree with the project's functions (not a timing: a correctness check).
+    proto = results["train"]["prototypes"]["64x128b2"]
+    assert proto["ssim"]["max_abs_diff"] < 1e-5
+    assert proto["warp_horizontal"]["max_abs_diff"] < 1e-4
+    assert results["loader"]["cases"]["64x128b2+cached_decode"]["identical_samples"] is True
+    assert results["eval"]["case"]["prototype"]["identical_maps"] is True
+    assert results["machine"]["cores"] >= 1
+    printed = capsys.readouterr().out
+    for title in (
+        "DispNet inference",
+        "Training step",
+        "Data loader",
+        "Eigen evaluation",
+        "Issue #8 targets",
+    ):
+        assert title in printed
+
+
+def test_only_merges_into_existing_results(bench, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--only eval`` keeps the other sections of an existing file and recomputes the headline."""
+    import run_all
+
+    out = tmp_path / "results.json"
+    out.write_text(json.dumps({"nets": {"dispnet_matmul_fraction": 0.5}}))
+    monkeypatch.setattr(sys, "argv", ["run_all.py", "--quick", "--only", "eval", "--out", str(out)])
+    run_all.main()
+    results = json.loads(out.read_text())
+    assert results["nets"] == {"dispnet_matmul_fraction": 0.5}
+    assert results["dispnet_matmul_fraction"] == 0.5
+    assert results["targets"]["dispnet_matmul_fraction"]["met"] is False
+    assert isinstance(results["eigen_eval_seconds"], float)
+
+
+def test_scripts_parse_their_options() -> None:
+    """Each script's ``--help`` works (argument parsing and imports, in a fresh interpreter)."""
+    for script in ("run_all.py", "bench_nets.py", "bench_train.py", "bench_loader.py", "bench_eval.py"):
+        proc = subprocess.run(
+            [sys.executable, str(BENCH_DIR / script), "--help"], capture_output=True, text=True, timeout=120
+        )
+        assert proc.returncode == 0, proc.stderr
+        assert "--quick" in proc.stdout
+
+
+@pytest.mark.skipif(shutil.which("bash") is None, reason="needs bash")
+def test_gpu_script_is_valid_bash() -> None:
+    proc = subprocess.run(["bash", "-n", str(BENCH_DIR / "gpu.sh")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
