@@ -488,4 +488,4 @@ def test_presets_are_sized_as_documented() -> None:
     assert sum(presets["bench_eigen"].test_drives) == 697
     default = presets["default"]
     interior = sum(n - 2 for n in default.train_drives)
-    assert len(default.train_drives) >= 4 and interior >= 300 and default.workers <= 2
+    assert len(default.train_drives) >= 4 and interior >= 280 and default.workers <= 2

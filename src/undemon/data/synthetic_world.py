@@ -30,6 +30,7 @@ import numpy as np
 GROUND_RANGE = 250.0  # m; the ground ends here (hidden by haze) so the depth stays in the uint16 PNG range
 HAZE_DISTANCE = 350.0  # m; e-folding distance of the aerial perspective
 NEAR = 0.05  # m; boxes closer than this to the ray origin plane are culled
+LANE_WIDTH = 3.4  # m; the ego car drives in the right lane, parked cars stand beyond it
 
 KIND_SKY, KIND_GROUND, KIND_BUILDING, KIND_CAR, KIND_POLE = -1, 0, 1, 2, 3
 
@@ -73,7 +74,7 @@ class Road:
     amp: np.ndarray  # (K,) m
     wavelength: np.ndarray  # (K,) m
     phase: np.ndarray  # (K,) rad
-    half_width: float  # m, kerb to centre line
+    half_width: float  # m, kerb to centre line (driving lane LANE_WIDTH, then parking)
     sidewalk: float  # m, width of the pavement beyond the kerb
 
     def x(self, z: np.ndarray) -> np.ndarray:
@@ -149,7 +150,7 @@ def build_world(rng: np.random.Generator, z_min: float, z_max: float) -> World:
         amp=rng.uniform(4.0, 14.0, 2) * rng.choice([-1.0, 1.0], 2),
         wavelength=rng.uniform(250.0, 600.0, 2),
         phase=rng.uniform(0.0, 2 * np.pi, 2),
-        half_width=float(rng.uniform(3.6, 5.0)),
+        half_width=float(rng.uniform(5.6, 6.6)),  # a 3.4 m lane each way plus a parking strip
         sidewalk=float(rng.uniform(1.8, 3.5)),
     )
     out: dict[str, list] = {k: [] for k in ("center", "rot", "half", "kind", "color", "param", "key")}
@@ -183,7 +184,7 @@ def build_world(rng: np.random.Generator, z_min: float, z_max: float) -> World:
         while z < z_max:
             if rng.random() < 0.55:
                 length, width = rng.uniform(3.8, 4.8), rng.uniform(1.65, 1.9)
-                lateral = side * (kerb - width / 2 - rng.uniform(0.2, 0.5))
+                lateral = side * (kerb - width / 2 - rng.uniform(0.15, 0.35))
                 paint = rng.uniform(0.05, 0.9, 3) ** rng.uniform(0.7, 1.5)
                 key = int(rng.integers(1 << 31))
                 body_h = rng.uniform(0.75, 0.9)
@@ -263,7 +264,7 @@ def camera_path(rng: np.random.Generator, road: Road, n_frames: int, z_start: fl
     ds = np.sqrt(1.0 + road.slope(grid) ** 2)
     s_grid = np.concatenate([[0.0], np.cumsum(0.5 * (ds[1:] + ds[:-1]) * np.diff(grid))])
     z = np.interp(arc, s_grid, grid)
-    lane = road.half_width / 2 + rng.uniform(-0.3, 0.3) + 0.15 * np.sin(2 * np.pi * i / rng.uniform(50, 120))
+    lane = LANE_WIDTH / 2 + rng.uniform(-0.2, 0.2) + 0.15 * np.sin(2 * np.pi * i / rng.uniform(50, 120))
     yaw = np.arctan(road.slope(z)) + 0.01 * np.sin(2 * np.pi * i / rng.uniform(30, 60))
     pitch = np.deg2rad(0.6) * np.sin(2 * np.pi * i / rng.uniform(15, 40) + rng.uniform(0, 6))
     roll = np.deg2rad(0.4) * np.sin(2 * np.pi * i / rng.uniform(15, 40) + rng.uniform(0, 6))
@@ -297,15 +298,16 @@ def cast(
     rot: np.ndarray,
     dirs: np.ndarray,
     col_u: np.ndarray,
-    row_v: np.ndarray | None,
+    row_v: np.ndarray,
+    col_scale: np.ndarray | None = None,
 ) -> Hits:
     """Intersect a grid of rays from ``origin`` with the world.
 
     ``dirs`` (R,C,3) float32 are ray directions in a frame rotated by ``rot`` (3x3, frame-to-world)
-    whose z is positive for every ray. ``col_u`` (C,) ascending is x/z of the rays of column c (the
-    same for every row); ``row_v`` (R,) ascending likewise y/z per row, or None when y/z varies along a
-    row (the LiDAR). Both let each box be tested only against the rays inside its projected bounding
-    box.
+    whose z is positive for every ray. Ray (r, c) has x/z = ``col_u[c]`` (C,) ascending and
+    y/z = ``row_v[r]·col_scale[c]`` with ``row_v`` (R,) ascending and ``col_scale`` (C,) positive
+    (1 for a pinhole camera; 1/cos(azimuth) for a LiDAR sector). This lets each box be tested only
+    against the block of rays inside its projected bounding box.
     """
     n_rows, n_cols = dirs.shape[:2]
     world_dirs = dirs @ rot.T.astype(np.float32)
@@ -343,15 +345,29 @@ def cast(
     zmin = np.where(valid, pts[..., 2], np.inf).min(1)
     c0s = np.searchsorted(col_u, umin, "left")
     c1s = np.searchsorted(col_u, umax, "right")
-    if row_v is not None:
-        r0s, r1s = np.searchsorted(row_v, vmin, "left"), np.searchsorted(row_v, vmax, "right")
+    if col_scale is None:
+        lo, hi = vmin, vmax
     else:
-        r0s, r1s = np.zeros_like(c0s), np.full_like(c1s, n_rows)
+        # Over the box's columns y/z = row_v·scale with scale in [s_lo, s_hi]: bound row_v either way.
+        # The scale is convex along the columns (1/cos of the azimuth), so its maximum over a slice is at
+        # an end; the global minimum is a valid lower bound.
+        last = np.clip(c1s - 1, 0, n_cols - 1)
+        s_lo = col_scale.min()
+        s_hi = np.maximum(col_scale[np.minimum(c0s, n_cols - 1)], col_scale[last])
+        lo = np.minimum(vmin / s_lo, vmin / s_hi)
+        hi = np.maximum(vmax / s_lo, vmax / s_hi)
+    r0s, r1s = np.searchsorted(row_v, lo, "left"), np.searchsorted(row_v, hi, "right")
     candidates = np.flatnonzero(valid.any(1) & (c1s > c0s) & (r1s > r0s) & (zmin < 2 * GROUND_RANGE))
+    # Front to back: a box whose rays all hit something nearer than its nearest point (z <= distance
+    # along any ray) is hidden and skipped, which removes most far facades behind near ones.
+    candidates = candidates[np.argsort(zmin[candidates], kind="stable")]
 
     to_local = np.swapaxes(boxes.rot, 1, 2)  # world-to-local
     for i in candidates:
         r0, r1, c0, c1 = int(r0s[i]), int(r1s[i]), int(c0s[i]), int(c1s[i])
+        blk_t = t[r0:r1, c0:c1]
+        if blk_t.max() < zmin[i]:
+            continue
         o = (to_local[i] @ (origin - boxes.center[i])).astype(np.float32)
         d = world_dirs[r0:r1, c0:c1] @ to_local[i].T.astype(np.float32)
         h = boxes.half[i].astype(np.float32)
@@ -361,16 +377,16 @@ def cast(
         t_near_axes = np.minimum(t1, t2)
         t_near = t_near_axes.max(-1)
         t_far = np.maximum(t1, t2).min(-1)
-        blk_t = t[r0:r1, c0:c1]
         hit = (t_near <= t_far) & (t_near > 0) & (t_near < blk_t)
         if not hit.any():
             continue
-        axis = t_near_axes.argmax(-1)
-        d_axis = np.take_along_axis(d, axis[..., None], -1)[..., 0]
-        blk_t[hit] = t_near[hit]
+        t_hit, d_hit = t_near[hit], d[hit]
+        axis = t_near_axes[hit].argmax(-1)  # the slab entered last is the face hit
+        d_axis = d_hit[np.arange(axis.size), axis]
+        blk_t[hit] = t_hit
         obj[r0:r1, c0:c1][hit] = i + 1
-        face[r0:r1, c0:c1][hit] = (2 * axis + (d_axis > 0))[hit].astype(np.int8)
-        local[r0:r1, c0:c1][hit] = o + t_near[hit][:, None] * d[hit]
+        face[r0:r1, c0:c1][hit] = (2 * axis + (d_axis > 0)).astype(np.int8)
+        local[r0:r1, c0:c1][hit] = o + t_hit[:, None] * d_hit
     return Hits(t, obj, face, local)
 
 
@@ -418,28 +434,37 @@ def noise(
     """Fractal value noise on surface coordinates (m), octaves fading with the footprint: zero mean,
     roughly within [-1, 1]; same shape as x."""
     total = np.zeros(np.shape(x), dtype=np.float32)
+    keys = np.asarray(key, dtype=np.uint32)
     amp, norm = 1.0, 0.0
     for k in range(octaves):
         lam = wavelength / 2.0**k
-        weight = _fade(footprint, lam)
         norm += amp
-        if weight.any():
-            xs, ys = x * np.float32(1 / lam), y * np.float32(1 / lam)
-            x0, y0 = np.floor(xs), np.floor(ys)
-            fx, fy = xs - x0, ys - y0
-            fx *= fx * (3 - 2 * fx)  # smoothstep: C1-continuous across cells
-            fy *= fy * (3 - 2 * fy)
-            # Hashes of the 4 cell corners; (i + 1)·H = i·H + H in uint32 arithmetic.
-            key_k = np.asarray(key, dtype=np.uint32) + np.uint32(7919 * k)
-            hx0 = _lattice(x0) * _HX
-            hx1 = hx0 + _HX
-            hy = _lattice(y0) * _HY
-            hy0, hy1 = hy ^ key_k, (hy + _HY) ^ key_k
-            a, b, c, d = _mix(hx0 ^ hy0), _mix(hx1 ^ hy0), _mix(hx0 ^ hy1), _mix(hx1 ^ hy1)
-            top = a + (b - a) * fx
-            total += np.float32(2 * amp) * weight * (top + (c + (d - c) * fx - top) * fy - np.float32(0.5))
+        weight = _fade(footprint, lam)
+        active = np.flatnonzero(weight)
+        if active.size:
+            # Fine octaves only matter near the camera: evaluate them where they are resolved.
+            sub = slice(None) if active.size > 0.8 * weight.size else active
+            key_k = (keys if keys.ndim == 0 else keys[sub]) + np.uint32(7919 * k)
+            total[sub] += np.float32(2 * amp) * weight[sub] * _value_noise(x[sub], y[sub], key_k, lam)
         amp *= gain
     return total / np.float32(norm)
+
+
+def _value_noise(x: np.ndarray, y: np.ndarray, key: np.ndarray, lam: float) -> np.ndarray:
+    """One octave of value noise with cell size ``lam`` (m): smooth, in [-0.5, 0.5); shape of x."""
+    xs, ys = x * np.float32(1 / lam), y * np.float32(1 / lam)
+    x0, y0 = np.floor(xs), np.floor(ys)
+    fx, fy = xs - x0, ys - y0
+    fx *= fx * (3 - 2 * fx)  # smoothstep: C1-continuous across cells
+    fy *= fy * (3 - 2 * fy)
+    # Hashes of the 4 cell corners; (i + 1)·H = i·H + H in uint32 arithmetic.
+    hx0 = _lattice(x0) * _HX
+    hx1 = hx0 + _HX
+    hy = _lattice(y0) * _HY
+    hy0, hy1 = hy ^ key, (hy + _HY) ^ key
+    a, b, c, d = _mix(hx0 ^ hy0), _mix(hx1 ^ hy0), _mix(hx0 ^ hy1), _mix(hx1 ^ hy1)
+    top = a + (b - a) * fx
+    return top + (c + (d - c) * fx - top) * fy - np.float32(0.5)
 
 
 def band(x: np.ndarray, lo: float | np.ndarray, hi: float | np.ndarray, footprint: np.ndarray) -> np.ndarray:
@@ -471,40 +496,56 @@ def _road_coordinates(road: Road, p: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 def _markings(road: Road, lateral: np.ndarray, along: np.ndarray, fp: np.ndarray) -> np.ndarray:
-    """Coverage in [0, 1] of the white paint: dashed centre line and solid edge lines: (M,)."""
-    half = road.half_width
+    """Coverage in [0, 1] of the white paint: dashed centre line and the solid lines between the driving
+    lanes and the parking strips: (M,)."""
     return np.maximum.reduce(
         [
             band(lateral, -0.07, 0.07, fp) * pulses(along, 6.0, 3.0, fp),
-            band(lateral, half - 0.35, half - 0.2, fp),
-            band(lateral, -half + 0.2, -half + 0.35, fp),
+            band(lateral, LANE_WIDTH, LANE_WIDTH + 0.15, fp),
+            band(lateral, -LANE_WIDTH - 0.15, -LANE_WIDTH, fp),
         ]
     )
 
 
 def _ground_albedo(world: World, p: np.ndarray, fp: np.ndarray) -> np.ndarray:
-    """Albedo (M,3) of ground points p (M,3): asphalt with lane markings, paved sidewalk, grass beyond."""
+    """Albedo (M,3) of ground points p (M,3): asphalt with lane markings, paved sidewalk, grass beyond.
+
+    Each material is evaluated only where its (box-filtered) coverage is non-zero.
+    """
     road = world.road
     x, z = p[:, 0], p[:, 2]
     lateral, along = _road_coordinates(road, p)
     key = world.key
-    grain = noise(x, z, key, 2.0, 6, fp)
-    patches = noise(x, z, key + 1, 12.0, 2, fp)
-    asphalt = (0.22 + 0.07 * grain + 0.04 * patches)[:, None] * np.array([1.0, 1.0, 1.02], np.float32)
-    marking = _markings(road, lateral, along, fp)
-    asphalt = asphalt + marking[:, None] * (np.float32(0.8) - asphalt)
-    tiles = 1.0 - 0.35 * np.maximum(pulses(lateral, 0.4, 0.03, fp), pulses(along, 0.4, 0.03, fp))
-    paving = ((0.45 + 0.08 * noise(x, z, key + 2, 1.0, 5, fp)) * tiles)[:, None] * np.array(
-        [1.0, 0.97, 0.92], np.float32
-    )
-    grass = (0.5 + 0.5 * noise(x, z, key + 3, 3.0, 7, fp, gain=0.7))[:, None] * np.array(
-        [0.16, 0.26, 0.08], np.float32
-    ) + 0.04
     off_road = np.abs(lateral) - road.half_width
-    w_pave = band(off_road, 0.0, road.sidewalk, fp)[:, None]
-    w_grass = band(off_road, road.sidewalk, np.inf, fp)[:, None]
-    albedo = (1 - w_pave - w_grass) * asphalt + w_pave * paving + w_grass * grass
-    return albedo.astype(np.float32)
+    w_pave = band(off_road, 0.0, road.sidewalk, fp)
+    w_grass = band(off_road, road.sidewalk, np.inf, fp)
+    w_road = 1.0 - w_pave - w_grass
+    albedo = np.zeros((len(fp), 3), dtype=np.float32)
+
+    i = np.flatnonzero(w_road > 0)
+    xi, zi, f = x[i], z[i], fp[i]
+    shade = (
+        0.24
+        + 0.10 * noise(xi, zi, key, 1.0, 6, f)  # aggregate grain down to a few cm
+        + 0.08 * noise(xi, zi, key + 1, 12.0, 4, f)  # repairs, wear and stains
+    )
+    asphalt = shade[:, None] * np.array([1.0, 1.0, 1.03], np.float32)
+    marking = _markings(road, lateral[i], along[i], f)[:, None]
+    albedo[i] = w_road[i, None] * (asphalt + marking * (np.float32(0.8) - asphalt))
+
+    i = np.flatnonzero(w_pave > 0)
+    xi, zi, f = x[i], z[i], fp[i]
+    grout = np.maximum(pulses(lateral[i], 0.4, 0.03, f), pulses(along[i], 0.4, 0.03, f))
+    paving = (0.48 + 0.12 * noise(xi, zi, key + 2, 1.0, 5, f)) * (1.0 - 0.35 * grout)
+    albedo[i] += w_pave[i, None] * paving[:, None] * np.array([1.0, 0.97, 0.92], np.float32)
+
+    i = np.flatnonzero(w_grass > 0)
+    xi, zi, f = x[i], z[i], fp[i]
+    grass = (0.5 + 0.6 * noise(xi, zi, key + 3, 4.0, 8, f, gain=0.7))[:, None] * np.array(
+        [0.17, 0.27, 0.08], np.float32
+    ) + 0.04
+    albedo[i] += w_grass[i, None] * grass
+    return albedo
 
 
 def _box_albedo(
@@ -524,17 +565,20 @@ def _box_albedo(
     sel = kind == KIND_BUILDING
     if sel.any():
         ss, tt, f, k = s[sel], t[sel], fp[sel], key[sel]
-        brick = param[sel, 0] < 0.5
-        # Bricks (0.25 x 0.08 m, rows offset by half a brick) with mortar; plaster = low-frequency noise.
-        row = np.floor(tt / 0.08)
-        shifted = ss + 0.125 * (row % 2)
-        mortar = np.maximum(pulses(tt, 0.08, 0.012, f), pulses(shifted, 0.25, 0.012, f))
-        per_brick = (_hash(np.floor(shifted / 0.25), row, k) - 0.5) * _fade(f, 0.08)
-        bricks = 1.0 + 0.3 * per_brick - 0.35 * mortar
-        plaster = 1.0 + 0.25 * noise(ss, tt, k, 1.5, 6, f)
-        wall = np.where(brick, bricks, plaster) * (1.0 + 0.2 * noise(ss, tt, k + 5, 6.0, 2, f))
-        # Windows on a per-building grid; the ground floor starts 0.9 m up.
+        wall = 1.0 + 0.3 * noise(ss, tt, k + 5, 8.0, 3, f)  # weathering, stains
+        brick = np.flatnonzero(param[sel, 0] < 0.5)
+        plaster = np.flatnonzero(param[sel, 0] >= 0.5)
+        # Bricks (0.25 x 0.08 m, rows offset by half a brick) with mortar; plaster = fractal noise.
+        bs, bt, bf = ss[brick], tt[brick], f[brick]
+        row = np.floor(bt / 0.08)
+        shifted = bs + 0.125 * (row % 2)
+        mortar = np.maximum(pulses(bt, 0.08, 0.012, bf), pulses(shifted, 0.25, 0.012, bf))
+        per_brick = (_hash(np.floor(shifted / 0.25), row, k[brick]) - 0.5) * _fade(bf, 0.08)
+        wall[brick] *= 1.0 + 0.4 * per_brick - 0.35 * mortar + 0.1 * noise(bs, bt, k[brick], 0.6, 3, bf)
+        wall[plaster] *= 1.0 + 0.35 * noise(ss[plaster], tt[plaster], k[plaster], 1.0, 6, f[plaster])
+        # Windows on a per-building grid; the ground floor starts 0.9 m up; a darker cornice per floor.
         dx, dy, frac = param[sel, 1], param[sel, 2], param[sel, 3]
+        wall *= 1.0 - 0.3 * pulses(tt - 0.9 + 0.15, dy, 0.25, f)
         cell_x, cell_y = np.floor(ss / dx), np.floor((tt - 0.9) / dy)
         window = pulses(ss - 0.5 * dx * (1 - frac), dx, frac * dx, f) * pulses(
             tt - 0.9 - 0.2 * dy, dy, 0.55 * dy, f
@@ -557,8 +601,10 @@ def _box_albedo(
     if sel.any():
         ss, tt, f, k = s[sel], t[sel], fp[sel], key[sel]
         cabin = param[sel, 0] > 0.5
-        dirt = 1.0 + 0.15 * noise(ss, tt, k, 0.8, 5, f)
-        paint = color[sel] * dirt[:, None]
+        dirt = 1.0 + 0.3 * noise(ss, tt, k, 1.0, 6, f)
+        # Panel seams and a mid-height trim line give the paint structure at every distance.
+        seams = np.maximum(pulses(ss, 1.1, 0.03, f), band(tt, 0.55, 0.6, f) * ~cabin)
+        paint = color[sel] * (dirt * (1.0 - 0.5 * seams))[:, None]
         # Cabin sides are glass with a painted frame; the body has a dark sill strip and a plate line.
         glass = band(tt, 0.05, 2.0, f) * cabin * (face[sel] // 2 != 1)
         sill = band(tt, 0.0, 0.18, f) * ~cabin
@@ -588,7 +634,7 @@ def _sky(world: World, dirs: np.ndarray) -> np.ndarray:
 
 def shade(
     world: World, hits: Hits, origin: np.ndarray, world_dirs: np.ndarray, pixel_angle: float
-) -> tuple[np.ndarray, np.ndarray]:
+) -> np.ndarray:
     """Linear radiance (R,C,3) of cast rays.
 
     ``world_dirs`` (R,C,3) are the rays' world directions (scaled so that ``t`` multiplies them) and
@@ -709,7 +755,8 @@ def scan_lidar(
     the forward axis. Returns (N,4) float32 points ``x, y, z, reflectance`` in the velo frame: no return
     from the sky or beyond ``max_range`` metres.
     """
-    n_sectors = int(np.ceil(fov_deg / 90.0))  # <= 90 deg per sector keeps every ray in front of its frame
+    # Sectors of <= 45 deg keep every ray in front of its frame and the culling blocks tight.
+    n_sectors = int(np.ceil(fov_deg / 45.0))
     sector = np.deg2rad(fov_deg / n_sectors)
     n_cols = round(np.rad2deg(sector) / azimuth_step_deg)
     step = sector / n_cols
@@ -728,7 +775,7 @@ def scan_lidar(
         down = np.array([0.0, 0.0, -1.0])
         velo_from_sector = np.stack([np.cross(down, forward), down, forward], axis=1)
         rot = pose[:3, :3] @ velo_from_sector
-        hits = cast(world, origin, rot, dirs, -np.tan(alpha), None)
+        hits = cast(world, origin, rot, dirs, -np.tan(alpha), -np.tan(elev), 1.0 / np.cos(alpha))
         keep = hits.t < max_range
         if not keep.any():
             continue
