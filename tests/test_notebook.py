@@ -25,8 +25,10 @@ def test_notebook_runs_top_to_bottom(tmp_path: Path, monkeypatch: pytest.MonkeyP
     notebook = nbformat.read(NOTEBOOK, as_version=4)
     # The kernel inherits the environment: every file the notebook writes goes under tmp_path.
     monkeypatch.setenv("UNDEMON_NOTEBOOK_DIR", str(tmp_path))
+    # About 2 minutes on an idle machine; the per-cell limit is generous because the training cell can
+    # take ten times longer on a shared, saturated CPU.
     client = nbclient.NotebookClient(
-        notebook, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOK.parent)}}
+        notebook, timeout=2400, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOK.parent)}}
     )
     client.execute()
 
