@@ -40,6 +40,7 @@ from undemon.data.datamodule import DataConfig, KittiDataModule
 from undemon.errors import ConfigError
 from undemon.eval.depth import METRIC_NAMES, DepthMetrics, resize_mean_depth, train_set_mean_depth
 from undemon.model import UnDEMoN
+from undemon.resilience import AtomicCheckpointIO, RNGStateCallback
 
 log = logging.getLogger(__name__)
 
@@ -175,10 +176,16 @@ def build(cfg: DictConfig) -> tuple[KittiDataModule, UnDEMoN, Trainer]:
         num_frames=data_cfg.num_frames,
         camera={k: camera[k] for k in ("fx", "fy", "cx", "cy", "baseline")},
     )
+    callbacks = _instantiate_callbacks(cfg)
+    if not any(isinstance(c, RNGStateCallback) for c in callbacks):
+        # Exact resume: every rank's RNG state goes into the checkpoint (undemon.resilience).
+        callbacks.append(RNGStateCallback())
     trainer = Trainer(
         **_trainer_kwargs(cfg),
-        callbacks=_instantiate_callbacks(cfg),
+        callbacks=callbacks,
         logger=_instantiate_loggers(cfg) or False,
+        # Checkpoints are written atomically (a killed write never leaves a corrupt last.ckpt).
+        plugins=[AtomicCheckpointIO()],
     )
     return datamodule, model, trainer
 
