@@ -16,6 +16,7 @@ from torch import Tensor, nn
 
 from undemon.data.kitti import load_raw_calib, parse_split_file, read_poses, read_uint16_png
 from undemon.errors import ConfigError, DataError
+from undemon.eval.published import markdown_table, published_rows
 from undemon.eval.runner import EvalSettings, evaluate, run_from_config
 from undemon.geometry import mat_to_pose_vec
 
@@ -236,3 +237,27 @@ def test_bad_checkpoint_writes_nothing(tiny_dataset: Path, tmp_path: Path) -> No
 def test_unknown_eval_setting_names_the_key(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"eval\.max_dpeth"):
         run_from_config({"ckpt_path": "x", "data": {}, "eval": {"max_dpeth": 50}}, tmp_path)
+
+
+# --------------------------------------------------------------------------------------------------
+# Published tables
+# --------------------------------------------------------------------------------------------------
+
+
+def test_published_rows_come_first_and_ours_last() -> None:
+    table = markdown_table(
+        [{"method": "ours", "abs_rel": 0.5, "a1": 0.25}], published=published_rows("eigen")
+    )
+    lines = table.splitlines()
+    assert lines[0].startswith("| Method | Supervision | Source | Abs Rel | Sq Rel |")
+    assert lines[2].startswith("| Train set mean | D | published | 0.3610 |")
+    assert lines[-1] == "| ours | - | this run | 0.5000 | - | - | - | 0.2500 | - | - |"
+    assert lines[-2].startswith("| UnDEMoN 2.0 | MS | published | 0.1277 | 1.0125 | 5.3490 |")
+
+
+def test_published_tables_by_protocol() -> None:
+    assert published_rows("eigen", 50.0)[-1].values["abs_rel"] == 0.121
+    assert published_rows("eigen", 60.0) == ()  # no published rows for another cap
+    assert published_rows("kitti_stereo")[0].values["d1_all"] == 30.272
+    undemon2 = published_rows("odometry")[0]
+    assert undemon2.method == "UnDEMoN 2.0" and undemon2.values["07/t_ate"] == 0.0730

@@ -203,6 +203,8 @@ class PerImageMetric(Metric):
     sums: Tensor
     num_images: Tensor
     num_skipped: Tensor
+    row_index: list[Tensor]
+    row_values: list[Tensor]
 
     def __init__(self, keep_per_image: bool = False) -> None:
         super().__init__()
@@ -223,16 +225,15 @@ class PerImageMetric(Metric):
         indices = [int(i) for i in index]
         if len(indices) != len(errors):
             raise ValueError(f"{len(indices)} indices for {len(errors)} images")
-        rows = []
         for vector in errors:
             if vector is None:
                 self.num_skipped += 1
-                rows.append(torch.full((len(self.names),), float("nan"), dtype=torch.float64))
             else:
                 self.sums += vector.to(self.sums.device)
                 self.num_images += 1
-                rows.append(vector.cpu())
-        if self.keep_per_image and rows:
+        if self.keep_per_image and errors:
+            nan = torch.full((len(self.names),), float("nan"), dtype=torch.float64)
+            rows = [nan if vector is None else vector.cpu() for vector in errors]
             self.row_index.append(torch.tensor(indices, dtype=torch.int64, device=self.sums.device))
             self.row_values.append(torch.stack(rows).to(self.sums.device))
 
@@ -245,7 +246,7 @@ class PerImageMetric(Metric):
         with self.sync_context():
             return {"num_images": int(self.num_images), "num_skipped": int(self.num_skipped)}
 
-    def per_image(self) -> list[dict[str, float]]:
+    def per_image(self) -> list[dict[str, float | int]]:
         """One row per image, sorted by split index: ``{"index": i, <name>: value, …}`` (NaN if skipped)."""
         if not self.keep_per_image:
             raise RuntimeError(f"{type(self).__name__}(keep_per_image=True) is needed for per-image rows")
@@ -305,7 +306,7 @@ class DepthMetrics(PerImageMetric):
                 " differ in size"
             )
         mask = (gt_depth > self.min_depth) & (gt_depth < self.max_depth)
-        mask &= crop_mask(*gt_depth.shape, self.crop, device=gt_depth.device)
+        mask &= crop_mask(gt_depth.shape[0], gt_depth.shape[1], self.crop, device=gt_depth.device)
         if not bool(mask.any()):
             return None
         gt = gt_depth[mask].double()

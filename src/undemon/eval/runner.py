@@ -27,8 +27,9 @@ import time
 import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -36,6 +37,7 @@ from torch import Tensor, nn
 from torch.utils.data import DataLoader, Dataset
 
 from undemon.data.kitti import (
+    ImageExt,
     KittiRawDataset,
     KittiStereo2015Dataset,
     SplitEntry,
@@ -253,11 +255,11 @@ class OdometryWindows(Dataset):
     """
 
     def __init__(
-        self, root: Path, sequence: str, frames: Sequence[int], n: int, size: tuple[int, int], ext: str
-    ):
+        self, root: Path, sequence: str, frames: Sequence[int], n: int, size: tuple[int, int], ext: ImageExt
+    ) -> None:
         self.paths = [
             resolve_image(root / "sequences" / sequence / "image_2" / f"{f:06d}", ext) for f in frames
-        ]  # type: ignore[arg-type]
+        ]
         self.n = n
         self.size = size
 
@@ -269,22 +271,20 @@ class OdometryWindows(Dataset):
         return {"images": images, "index": torch.tensor(k)}
 
 
-def sequence_frames(entries: Sequence[SplitEntry], num_poses: int, path: Path) -> dict[str, list[int]]:
-    """Frames to evaluate per sequence: the listed range, plus the frame after it when it has a pose.
+def sequence_frames(listed: Sequence[int], num_poses: int, split_file: Path, sequence: str) -> list[int]:
+    """Frames of one sequence to evaluate: the listed range, plus the frame after it when it has a pose.
 
     monodepth2's odometry lists name pairs ``(i, i+1)`` and stop one before the last pose (1590 lines for
     the 1591 frames of sequence 09); a list naming every frame is read as it is.
     """
-    listed: dict[str, list[int]] = {}
-    for entry in entries:
-        listed.setdefault(entry.folder, []).append(entry.frame)
-    frames = {}
-    for sequence, values in listed.items():
-        first, last = min(values), max(values)
-        if sorted(values) != list(range(first, last + 1)):
-            raise DataError(path, f"sequence {sequence}: the listed frames must be consecutive")
-        frames[sequence] = list(range(first, min(last + 1, num_poses - 1) + 1))
-    return frames
+    first, last = min(listed), max(listed)
+    if sorted(listed) != list(range(first, last + 1)):
+        raise DataError(split_file, f"sequence {sequence}: the listed frames must be consecutive")
+    if last >= num_poses:
+        raise DataError(
+            split_file, f"sequence {sequence}: frame {last} listed, the pose file has {num_poses}"
+        )
+    return list(range(first, min(last + 1, num_poses - 1) + 1))
 
 
 @torch.no_grad()
@@ -379,7 +379,7 @@ class _Job:
     split_file: Path
     entries: list[SplitEntry]
     size: tuple[int, int]
-    image_ext: str
+    image_ext: ImageExt
     settings: EvalSettings
     timing: dict[str, float]
 
@@ -404,7 +404,7 @@ def _eval_eigen(dispnet: nn.Module, job: _Job) -> _Result:
         gts = [ground_truth_depth(location, settings.gt) for location in locations]
     job.timing["ground_truth"] = time.perf_counter() - started
 
-    dataset = KittiRawDataset(job.root, job.split_file, *job.size, image_ext=job.image_ext)  # type: ignore[arg-type]
+    dataset = KittiRawDataset(job.root, job.split_file, *job.size, image_ext=job.image_ext)
     dataset.check_files()
     started = time.perf_counter()
     raw, processed, extras = predict_disparities(
@@ -425,9 +425,10 @@ def _eval_eigen(dispnet: nn.Module, job: _Job) -> _Result:
     metrics = _numbers(metric.compute())
     job.timing["evaluation"] = time.perf_counter() - started
 
-    rows = metric.per_image()
-    for row, entry in zip(rows, job.entries, strict=True):
-        row.update(folder=entry.folder, frame=entry.frame)
+    rows = [
+        {**row, "folder": entry.folder, "frame": entry.frame}
+        for row, entry in zip(metric.per_image(), job.entries, strict=True)
+    ]
     files = {"per_image.csv": _csv_writer(rows, ["index", "folder", "frame", *METRIC_NAMES])}
     files.update(_prediction_files(raw, processed, settings))
     return _Result(
@@ -444,7 +445,7 @@ def _eval_stereo(dispnet: nn.Module, job: _Job) -> _Result:
     settings = job.settings
     dataset = KittiStereo2015Dataset(
         job.root, job.split_file, *job.size, image_ext=job.image_ext, with_gt=True
-    )  # type: ignore[arg-type]
+    )
     dataset.check_files()
     started = time.perf_counter()
     raw, processed, extras = predict_disparities(
@@ -465,9 +466,10 @@ def _eval_stereo(dispnet: nn.Module, job: _Job) -> _Result:
     metrics = _numbers(metric.compute())
     job.timing["evaluation"] = time.perf_counter() - started
 
-    rows = metric.per_image()
-    for row, entry in zip(rows, job.entries, strict=True):
-        row["image"] = f"{entry.frame:06d}_10"
+    rows = [
+        {**row, "image": f"{entry.frame:06d}_10"}
+        for row, entry in zip(metric.per_image(), job.entries, strict=True)
+    ]
     files = {"per_image.csv": _csv_writer(rows, ["index", "image", *STEREO_METRIC_NAMES])}
     files.update(_prediction_files(raw, processed, settings))
     return _Result(
@@ -482,7 +484,7 @@ def _eval_stereo(dispnet: nn.Module, job: _Job) -> _Result:
 
 def _eval_odometry(posenet: nn.Module, job: _Job) -> _Result:
     settings, length = job.settings, job.settings.snippet_length
-    num_frames = int(posenet.num_frames)
+    num_frames = int(cast(int, posenet.num_frames))
     target = -min(source_offsets(num_frames))
     metric = PoseMetrics(keep_per_image=True)
     snippet_info: list[dict[str, Any]] = []
@@ -495,7 +497,7 @@ def _eval_odometry(posenet: nn.Module, job: _Job) -> _Result:
         by_sequence.setdefault(entry.folder, []).append(entry)
     for sequence, entries in sorted(by_sequence.items()):
         poses = read_poses(job.root / "poses" / f"{sequence}.txt")
-        frames = sequence_frames(entries, len(poses), job.split_file)[sequence]
+        frames = sequence_frames([e.frame for e in entries], len(poses), job.split_file, sequence)
         if len(frames) < max(num_frames, length):
             raise DataError(
                 job.split_file, f"sequence {sequence}: {len(frames)} frames, fewer than one snippet"
@@ -527,18 +529,18 @@ def _eval_odometry(posenet: nn.Module, job: _Job) -> _Result:
 
         stamps = _timestamps(job.root / "sequences" / sequence / "times.txt", len(poses))[frames]
         name = f"trajectory_{sequence}"
-        files[f"{name}_pred.tum.txt"] = lambda p, t=trajectory, s=stamps: write_tum_trajectory(p, s, t)
-        files[f"{name}_gt.tum.txt"] = lambda p, t=gt, s=stamps: write_tum_trajectory(p, s, t)
-        files[f"{name}_pred.kitti.txt"] = lambda p, t=trajectory: write_kitti_trajectory(p, t)
-        files[f"{name}_gt.kitti.txt"] = lambda p, t=gt: write_kitti_trajectory(p, t)
-        title = f"sequence {sequence}: ground truth vs chained prediction"
-        files[f"{name}.png"] = lambda p, g=gt, t=trajectory, q=title: plot_trajectory_png(
-            p, g[:, :3, 3], t[:, :3, 3], q
+        files[f"{name}_pred.tum.txt"] = partial(write_tum_trajectory, timestamps=stamps, poses=trajectory)
+        files[f"{name}_gt.tum.txt"] = partial(write_tum_trajectory, timestamps=stamps, poses=gt)
+        files[f"{name}_pred.kitti.txt"] = partial(write_kitti_trajectory, poses=trajectory)
+        files[f"{name}_gt.kitti.txt"] = partial(write_kitti_trajectory, poses=gt)
+        files[f"{name}.png"] = partial(
+            plot_trajectory_png,
+            gt_xyz=gt[:, :3, 3],
+            pred_xyz=trajectory[:, :3, 3],
+            title=f"sequence {sequence}: ground truth vs chained prediction",
         )
 
-    rows = metric.per_image()
-    for row, info in zip(rows, snippet_info, strict=True):
-        row.update(info)
+    rows = [{**row, **info} for row, info in zip(metric.per_image(), snippet_info, strict=True)]
     files["per_snippet.csv"] = _csv_writer(rows, ["index", "sequence", "start_frame", *POSE_METRIC_NAMES])
     published = published_rows("odometry")
     columns = list(
@@ -558,7 +560,7 @@ def evaluate(
     *,
     posenet: nn.Module | None = None,
     size: tuple[int, int] = (256, 512),
-    image_ext: str = "auto",
+    image_ext: ImageExt = "auto",
     info: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run the model pass and the protocol's metrics, then write the result files into ``output_dir``.
@@ -678,6 +680,6 @@ def run_from_config(cfg: Mapping[str, Any], output_dir: str | Path) -> dict[str,
         output_dir,
         posenet=posenet,
         size=(data.height, data.width),
-        image_ext=data.image_ext,
+        image_ext=cast(ImageExt, data.image_ext),  # validated by DataConfig
         info=info,
     )
