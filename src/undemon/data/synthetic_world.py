@@ -679,7 +679,7 @@ def shade(
     return radiance.reshape(*shape, 3)
 
 
-def lidar_reflectance(world: World, obj: np.ndarray, points: np.ndarray, range_: np.ndarray) -> np.ndarray:
+def lidar_reflectance(world: World, obj: np.ndarray, points: np.ndarray, distance: np.ndarray) -> np.ndarray:
     """Reflectance in [0, 1] of LiDAR returns: (M,) for hit objects obj (M,) at world points (M,3) and
     ranges (M,). Material based (no texture detail): asphalt is dark, lane paint bright, box surfaces
     follow the luminance of their base colour."""
@@ -687,7 +687,7 @@ def lidar_reflectance(world: World, obj: np.ndarray, points: np.ndarray, range_:
     ground = obj == 0
     lateral, along = _road_coordinates(world.road, points[ground])
     # A beam footprint of ~3 mrad blurs the paint edges.
-    marking = _markings(world.road, lateral, along, (3e-3 * range_[ground]).astype(np.float32))
+    marking = _markings(world.road, lateral, along, (3e-3 * distance[ground]).astype(np.float32))
     reflect[ground] = 0.08 + 0.75 * marking
     color = world.boxes.color[obj[~ground] - 1]
     reflect[~ground] = 0.15 + 0.6 * (color @ np.array([0.3, 0.59, 0.11], np.float32))
@@ -779,10 +779,10 @@ def scan_lidar(
         keep = hits.t < max_range
         if not keep.any():
             continue
-        rng_ = hits.t[keep]
-        world_points = origin + rng_[:, None] * (dirs[keep] @ rot.T.astype(np.float32))
-        reflect = lidar_reflectance(world, hits.obj[keep], world_points, rng_)
-        xyz = rng_[:, None] * (dirs[keep] @ velo_from_sector.T.astype(np.float32))
+        distance = hits.t[keep]
+        world_points = origin + distance[:, None] * (dirs[keep] @ rot.T.astype(np.float32))
+        reflect = lidar_reflectance(world, hits.obj[keep], world_points, distance)
+        xyz = distance[:, None] * (dirs[keep] @ velo_from_sector.T.astype(np.float32))
         points.append(np.concatenate([xyz, reflect[:, None]], axis=1))
     if not points:
         return np.zeros((0, 4), dtype=np.float32)
