@@ -261,3 +261,43 @@ def test_published_tables_by_protocol() -> None:
     assert published_rows("kitti_stereo")[0].values["d1_all"] == 30.272
     undemon2 = published_rows("odometry")[0]
     assert undemon2.method == "UnDEMoN 2.0" and undemon2.values["07/t_ate"] == 0.0730
+
+
+@pytest.mark.slow
+def test_eval_reproduces_the_training_test_metrics(
+    tiny_dataset: Path, checkpoint: Path, tmp_path: Path
+) -> None:
+    """One metric implementation: Lightning's test loop of the model and evaluate() agree."""
+    from lightning.pytorch import Trainer
+
+    from undemon.data.datamodule import KittiDataModule
+    from undemon.eval.runner import load_nets_from_checkpoint
+    from undemon.model import UnDEMoN
+
+    hparams = torch.load(checkpoint, weights_only=True)["hyper_parameters"]
+    model = UnDEMoN(**hparams)
+    model.load_state_dict(torch.load(checkpoint, weights_only=True)["state_dict"])
+    data = {
+        "root": str(tiny_dataset),
+        "synthetic": {"preset": "tiny", "seed": 0},
+        "height": MODEL_SIZE[0],
+        "width": MODEL_SIZE[1],
+        "num_frames": 1,
+        "batch_size": 2,
+        "num_workers": 0,
+    }
+    trainer = Trainer(accelerator="cpu", logger=False, enable_progress_bar=False, enable_model_summary=False)
+    trainer.test(model, datamodule=KittiDataModule(data), verbose=False)
+    logged = {
+        k.removeprefix("test/"): float(v)
+        for k, v in trainer.callback_metrics.items()
+        if k.startswith("test/")
+    }
+
+    dispnet, _, _ = load_nets_from_checkpoint(checkpoint)
+    raw = tiny_dataset / "raw"
+    report = evaluate(
+        dispnet, raw, raw / "splits" / "test_files.txt", EvalSettings(), tmp_path, size=MODEL_SIZE
+    )
+    for name, value in report["metrics"].items():
+        assert value == pytest.approx(logged[name], rel=1e-5), name
