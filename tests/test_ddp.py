@@ -42,7 +42,7 @@ def test_two_process_cpu_ddp_writes_one_run_dir(tiny_dataset: Path, tmp_path: Pa
     assert not list(tmp_path.glob("lightning_logs")) and not list(run_dir.glob("lightning_logs"))
     result = json.loads((run_dir / "metrics.json").read_text())
     assert result["steps"] == 2 and result["test"]
-    assert out.count("run directory:") == 1, "only rank 0 reports"
+    assert out.count("wall time:") == 1, "only rank 0 reports"
 
 
 @pytest.mark.slow
