@@ -381,8 +381,9 @@ def generate_depth_map(
 
     points = np.asarray(load_velodyne(velo_path), dtype=np.float64)
     points = points[points[:, 0] >= 0]
-    homogeneous = np.concatenate([points[:, :3], np.ones((len(points), 1))], axis=1)
-    projected = homogeneous @ velo_to_image.T
+    # einsum rather than a BLAS matmul: a 3x4 product over 1e5 points is memory-bound, and BLAS threads
+    # only add overhead (10x slower on a busy 2-core machine).
+    projected = np.einsum("ij,nj->ni", velo_to_image[:, :3], points[:, :3]) + velo_to_image[:, 3]
     u = np.round(projected[:, 0] / projected[:, 2]) - 1
     v = np.round(projected[:, 1] / projected[:, 2]) - 1
     depth = points[:, 0] if vel_depth else projected[:, 2]
