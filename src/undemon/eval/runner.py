@@ -73,7 +73,7 @@ from undemon.eval.pose import (
     write_kitti_trajectory,
     write_tum_trajectory,
 )
-from undemon.eval.published import DEPTH_COLUMNS, STEREO_COLUMNS, markdown_table, published_rows
+from undemon.eval.published import DEPTH_COLUMNS, STEREO_COLUMNS, PublishedRow, markdown_table, published_rows
 from undemon.eval.stereo import MD1_STEREO_BASELINE, STEREO_METRIC_NAMES, StereoMetrics
 from undemon.geometry import pose_vec_to_mat
 
@@ -348,7 +348,7 @@ class _Result:
     metrics: dict[str, float]
     counts: dict[str, int]
     rows: list[dict[str, Any]]
-    published: Sequence[Any]
+    published: Sequence[PublishedRow]
     columns: Sequence[str]
     files: dict[str, Writer]
 
