@@ -116,7 +116,9 @@ def _global_rng_state() -> dict[str, Any]:
     # Only tensors, ints, floats, strings, lists and tuples: Lightning loads checkpoints with
     # torch.load(weights_only=True), which refuses numpy arrays.
     # The legacy numpy generator is the one seed_everything seeds and libraries draw from.
-    name, keys, pos, has_gauss, cached_gaussian = np.random.get_state()  # noqa: NPY002
+    np_state = np.random.get_state(legacy=True)  # noqa: NPY002
+    assert isinstance(np_state, tuple)  # legacy: (name, keys, pos, has_gauss, cached_gaussian)
+    name, keys, pos, has_gauss, cached_gaussian = np_state
     state: dict[str, Any] = {
         "python": random.getstate(),
         "numpy": (name, torch.from_numpy(keys.astype(np.int64)), pos, has_gauss, cached_gaussian),
@@ -145,7 +147,9 @@ def _named_generators(trainer: pl.Trainer) -> dict[str, torch.Generator]:
     generator); it must return the same generator objects for the whole run, created on first call.
     """
     found: dict[str, torch.Generator] = {}
-    for owner_name, owner in (("datamodule", trainer.datamodule), ("module", trainer.lightning_module)):
+    # Lightning's data connector sets trainer.datamodule; the Trainer class does not declare it.
+    datamodule = getattr(trainer, "datamodule", None)
+    for owner_name, owner in (("datamodule", datamodule), ("module", trainer.lightning_module)):
         getter = getattr(owner, "rng_generators", None)
         if callable(getter):
             for name, generator in getter().items():
