@@ -24,13 +24,26 @@ def _ddp_overrides(tiny_dataset: Path, log_dir: Path, strategy: str) -> list[str
     ]
 
 
+_runs: dict[str, tuple[Path, int, str]] = {}
+
+
+def _ddp_run(strategy: str, tiny_dataset: Path, factory: pytest.TempPathFactory) -> tuple[Path, int, str]:
+    """``(log dir, exit status, output)`` of one 2-rank run per strategy, shared by the tests below."""
+    if strategy not in _runs:
+        base = factory.mktemp(f"ddp_{strategy}")
+        cmd = train_cmd(*_ddp_overrides(tiny_dataset, base / "logs", strategy))
+        _runs[strategy] = (base / "logs", *run(cmd, base / "ddp.log"))
+    return _runs[strategy]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["ddp_spawn", "ddp"])
-def test_two_process_cpu_ddp_writes_one_run_dir(tiny_dataset: Path, tmp_path: Path, strategy: str) -> None:
+def test_two_process_cpu_ddp_writes_one_run_dir(
+    tiny_dataset: Path, tmp_path_factory: pytest.TempPathFactory, strategy: str
+) -> None:
     # ddp_spawn (trainer=ddp_cpu) starts the ranks inside the process; ddp re-runs train.py for rank 1
     # with hydra.run.dir set to rank 0's directory (Lightning's _SubprocessScriptLauncher).
-    log_dir = tmp_path / "logs"
-    status, out = run(train_cmd(*_ddp_overrides(tiny_dataset, log_dir, strategy)), tmp_path / "ddp.log")
+    log_dir, status, out = _ddp_run(strategy, tiny_dataset, tmp_path_factory)
     assert status == 0, out[-3000:]
 
     (run_dir,) = run_dirs(log_dir)
@@ -39,18 +52,19 @@ def test_two_process_cpu_ddp_writes_one_run_dir(tiny_dataset: Path, tmp_path: Pa
     checkpoints = sorted(p.name for p in (run_dir / "checkpoints").iterdir())
     assert len(checkpoints) == 2 and "last.ckpt" in checkpoints, checkpoints  # last + best, once
     assert {p.parent for p in run_dir.rglob("events.out.tfevents.*")} == {run_dir / "tensorboard"}
-    assert not list(tmp_path.glob("lightning_logs")) and not list(run_dir.glob("lightning_logs"))
+    assert not list(log_dir.parent.rglob("lightning_logs"))
     result = json.loads((run_dir / "metrics.json").read_text())
     assert result["steps"] == 2 and result["test"]
     assert out.count("wall time:") == 1, "only rank 0 reports"
 
 
 @pytest.mark.slow
-def test_ddp_test_metrics_equal_one_process_on_the_same_weights(tiny_dataset: Path, tmp_path: Path) -> None:
+def test_ddp_test_metrics_equal_one_process_on_the_same_weights(
+    tiny_dataset: Path, tmp_path_factory: pytest.TempPathFactory, tmp_path: Path
+) -> None:
     """The test metrics of a 2-rank run are those of one process on the same weights: the depth metrics
     are torchmetrics states summed over ranks, and every test image is counted once."""
-    log_dir = tmp_path / "logs"
-    status, out = run(train_cmd(*_ddp_overrides(tiny_dataset, log_dir, "ddp_spawn")), tmp_path / "ddp.log")
+    log_dir, status, out = _ddp_run("ddp_spawn", tiny_dataset, tmp_path_factory)
     assert status == 0, out[-3000:]
     (run_dir,) = run_dirs(log_dir)
     ddp = json.loads((run_dir / "metrics.json").read_text())["test"]
@@ -59,7 +73,8 @@ def test_ddp_test_metrics_equal_one_process_on_the_same_weights(tiny_dataset: Pa
     single_dir = tmp_path / "single"
     shutil.copytree(run_dir, single_dir)
     (single_dir / "metrics.json").unlink()
-    status, out = run(train_cmd(f"resume={single_dir}", "trainer=cpu", fast=False), tmp_path / "single.log")
+    single_cmd = train_cmd(f"resume={single_dir}", "trainer=cpu", "trainer.strategy=auto", fast=False)
+    status, out = run(single_cmd, tmp_path / "single.log")
     assert status == 0, out[-3000:]
     single = json.loads((single_dir / "metrics.json").read_text())["test"]
     assert single.keys() == ddp.keys()
