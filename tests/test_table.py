@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from undemon.cli.table import DEPTH_METRICS, HIGHER_IS_BETTER, main, write_atomic
+from undemon.cli.table import DEPTH_METRICS, HIGHER_IS_BETTER, main
 from undemon.eval.depth import METRIC_NAMES
 
 KEYS = [k for k, _ in DEPTH_METRICS]
@@ -179,22 +178,6 @@ def test_empty_or_missing_folder_is_an_error(tmp_path: Path, capsys: pytest.Capt
     assert f"{tmp_path}: no metrics.json found" in capsys.readouterr().err
     assert main([str(tmp_path / "nope")]) == 2
     assert "not a directory" in capsys.readouterr().err
-
-
-def test_write_atomic_keeps_the_old_file_when_the_rename_fails(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    target = tmp_path / "table.md"
-    write_atomic(target, "old")
-
-    def fail(src: str, dst: str) -> None:
-        raise OSError("disk full")
-
-    monkeypatch.setattr(os, "replace", fail)
-    with pytest.raises(OSError, match="disk full"):
-        write_atomic(target, "new")
-    assert target.read_text() == "old"
-    assert [p.name for p in tmp_path.iterdir()] == ["table.md"]  # the temp file is gone
 
 
 def test_a_job_without_metrics_is_named_in_a_warning(sweep: Path, capsys: pytest.CaptureFixture[str]) -> None:

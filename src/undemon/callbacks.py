@@ -28,8 +28,9 @@ from lightning.pytorch.utilities import rank_zero_warn
 from lightning.pytorch.utilities.types import STEP_OUTPUT
 from torch import Tensor
 
-from undemon.cli.table import DEPTH_METRICS, markdown_table, write_atomic
+from undemon.cli.table import DEPTH_METRICS, markdown_table
 from undemon.errors import DataError
+from undemon.io import atomic_write_text
 from undemon.viz import colorize, error_map, make_grid, per_sample_percentile
 
 RECONSTRUCTION_CURVES: Final[dict[str, list[str]]] = {
@@ -335,8 +336,8 @@ class MetricTable(pl.Callback):
         rows.append(row)
         buffer = io.StringIO()
         csv.writer(buffer, lineterminator="\n").writerows([self.columns, *rows])
-        write_atomic(csv_path, buffer.getvalue())
-        write_atomic(md_path, self._markdown(rows))
+        atomic_write_text(csv_path, buffer.getvalue())
+        atomic_write_text(md_path, self._markdown(rows))
 
         writer = _tensorboard(trainer)
         if writer is not None:

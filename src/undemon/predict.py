@@ -41,7 +41,6 @@ The focal length, in pixels at the input size, is in order of precedence:
 from __future__ import annotations
 
 import importlib.util
-import io
 import logging
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -56,10 +55,10 @@ from rich.progress import Progress
 from torch import Tensor, nn
 
 from undemon.checkpoint import build_dispnet
-from undemon.cli.table import write_atomic
 from undemon.data.kitti import image_to_tensor, load_cam_to_cam_calib, read_image
 from undemon.errors import ConfigError, DataError
 from undemon.eval.depth import post_process_disparity
+from undemon.io import atomic_open
 from undemon.viz import colorize, save_png
 
 log = logging.getLogger(__name__)
@@ -235,18 +234,6 @@ def depth_to_uint16(depth: np.ndarray) -> np.ndarray:
     return np.where(depth > 0, encoded, 0).astype(np.uint16)
 
 
-def _png_bytes(array: np.ndarray) -> bytes:
-    buffer = io.BytesIO()
-    Image.fromarray(array).save(buffer, format="PNG")
-    return buffer.getvalue()
-
-
-def _npy_bytes(array: np.ndarray) -> bytes:
-    buffer = io.BytesIO()
-    np.save(buffer, array.astype(np.float32))
-    return buffer.getvalue()
-
-
 def write_outputs(output: Path, stem: str, disp: np.ndarray, depth: np.ndarray, save_npy: bool) -> None:
     """Write the colour disparity PNG, the 16-bit depth PNG and optionally both ``.npy`` (``H,W`` each).
 
@@ -254,10 +241,12 @@ def write_outputs(output: Path, stem: str, disp: np.ndarray, depth: np.ndarray, 
     output that looks complete.
     """
     save_png(output / f"{stem}_disp.png", colorize(torch.from_numpy(disp)))
-    write_atomic(output / f"{stem}_depth.png", _png_bytes(depth_to_uint16(depth)))
+    with atomic_open(output / f"{stem}_depth.png") as handle:
+        Image.fromarray(depth_to_uint16(depth)).save(handle, format="PNG")
     if save_npy:
-        write_atomic(output / f"{stem}_disp.npy", _npy_bytes(disp))
-        write_atomic(output / f"{stem}_depth.npy", _npy_bytes(depth))
+        for name, array in (("disp", disp), ("depth", depth)):
+            with atomic_open(output / f"{stem}_{name}.npy") as handle:
+                np.save(handle, array.astype(np.float32))
 
 
 def predict_batch(

@@ -8,7 +8,6 @@ colours that are linearly interpolated; this keeps the look of matplotlib's perc
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import Final
 
@@ -17,7 +16,7 @@ import torch
 from PIL import Image
 from torch import Tensor
 
-from undemon.cli.table import write_atomic
+from undemon.io import atomic_open
 
 # Anchor colours sampled at evenly spaced positions of matplotlib's `magma` and Google's `turbo` maps
 # (rounded to two decimals by eye, so close to but not identical with the originals).
@@ -200,6 +199,6 @@ def save_png(path: str | Path, rgb: Tensor) -> None:
     The file appears atomically (temp file + rename in the same folder), so a reader or an interrupted
     run never sees a truncated PNG. Parent folders are created.
     """
-    buffer = io.BytesIO()
-    Image.fromarray(to_uint8(rgb)).save(buffer, format="PNG")
-    write_atomic(Path(path), buffer.getvalue())
+    image = Image.fromarray(to_uint8(rgb))
+    with atomic_open(path) as handle:
+        image.save(handle, format="PNG")

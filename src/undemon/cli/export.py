@@ -19,7 +19,6 @@ warning.
 from __future__ import annotations
 
 import importlib.util
-import os
 import sys
 import warnings
 from collections.abc import Sequence
@@ -34,6 +33,7 @@ from torch import Tensor, nn
 
 from undemon.checkpoint import build_dispnet
 from undemon.errors import ConfigError, UndemonError
+from undemon.io import atomic_path
 from undemon.nets.layers import SIZE_MULTIPLE
 
 #: Largest accepted absolute difference between the exported model and PyTorch.
@@ -196,12 +196,8 @@ def export(
         if output is not None
         else ckpt_path.with_name(f"{ckpt_path.stem}_dispnet{SUFFIXES[format]}")
     )
-    target.parent.mkdir(parents=True, exist_ok=True)
-
-    # A per-process temporary name in the target folder (so the rename stays on one file system); the
-    # exporters create it with the usual permissions.
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    try:
+    # The exporters write a temporary name beside the target that replaces it only once checked.
+    with atomic_path(target) as tmp:
         if format == "onnx":
             diff = export_onnx(module, tmp, height, width, opset)
         else:
@@ -210,9 +206,6 @@ def export(
             raise UndemonError(
                 f"{format} export differs from PyTorch by {diff:.3g} > {TOLERANCE:g}; not written"
             )
-        os.replace(tmp, target)
-    finally:
-        tmp.unlink(missing_ok=True)
     return ExportResult(path=target, height=height, width=width, max_abs_diff=diff)
 
 

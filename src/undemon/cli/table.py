@@ -21,7 +21,7 @@ folder without runs is an error that names the file; nothing is skipped silently
 without ``metrics.json`` (a failed or unfinished job) is named in a warning on stderr.
 
 This module also holds the table helpers shared with :class:`undemon.callbacks.MetricTable` (metric
-order and labels, markdown rendering, atomic writes); it only needs the standard library and
+order and labels, markdown rendering); it only needs the standard library and
 omegaconf, so the CLI starts fast.
 """
 
@@ -32,10 +32,8 @@ import csv
 import io
 import json
 import math
-import os
 import statistics
 import sys
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +42,7 @@ from typing import Any, Final
 from omegaconf import ListConfig, OmegaConf
 
 from undemon.errors import DataError, UndemonError
+from undemon.io import atomic_write_text
 
 DEPTH_METRICS: Final[tuple[tuple[str, str], ...]] = (
     ("abs_rel", "Abs Rel"),
@@ -68,24 +67,6 @@ MODELS: Final[tuple[tuple[str, str], ...]] = (
 
 BASELINE_LABEL: Final[str] = "Train set mean"
 OUTPUT_STEM: Final[str] = "ablation_table"
-
-
-def write_atomic(path: Path, data: str | bytes) -> None:
-    """Write ``data`` (text as UTF-8) to ``path`` so that readers see the old or the new file, never a
-    partial one: a temp file in the same folder (so the rename stays on one file system), flushed to
-    disk, then ``os.replace``. Parent folders are created."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = data.encode("utf-8") if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(payload)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
@@ -352,7 +333,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(rendered[formats[0]], end="")
     for fmt in formats:
         target = out_dir / f"{OUTPUT_STEM}.{fmt}"
-        write_atomic(target, rendered[fmt])
+        atomic_write_text(target, rendered[fmt])
         print(f"wrote {target}", file=sys.stderr)
     return 0
 

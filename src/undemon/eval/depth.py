@@ -15,12 +15,9 @@ Per-image median scaling (monodepth2/SfMLearner, for monocular models) is an opt
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
 
 import numpy as np
 import torch
@@ -31,6 +28,7 @@ from torchmetrics.utilities import dim_zero_cat
 
 from undemon.data.kitti import SplitEntry, load_raw_calib, load_velodyne, read_uint16_png
 from undemon.errors import DataError
+from undemon.io import atomic_open
 
 METRIC_NAMES: tuple[str, ...] = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 
@@ -434,21 +432,6 @@ def ground_truth_depth(source: GtLocation, gt_mode: str = "lidar_x") -> np.ndarr
     raise ValueError(f"gt_mode must be one of {GT_MODES}, got {gt_mode!r}")
 
 
-def atomic_write(path: str | Path, write: Callable[[BinaryIO], object]) -> None:
-    """Write a file through ``write(handle)`` into a temporary sibling, then rename it into place, so a
-    crash never leaves a partial file under ``path`` (the rename is atomic on one file system)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_gt_depths(path: str | Path, depths: Sequence[np.ndarray]) -> None:
     """Write ground-truth maps of possibly different sizes to ``path`` atomically.
 
@@ -458,7 +441,8 @@ def save_gt_depths(path: str | Path, depths: Sequence[np.ndarray]) -> None:
     ragged = np.empty(len(depths), dtype=object)
     for i, depth in enumerate(depths):
         ragged[i] = np.asarray(depth, dtype=np.float32)
-    atomic_write(path, lambda handle: np.savez_compressed(handle, data=ragged))
+    with atomic_open(path) as handle:
+        np.savez_compressed(handle, data=ragged)
 
 
 def load_gt_depths(path: str | Path) -> list[np.ndarray]:

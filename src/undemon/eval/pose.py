@@ -28,7 +28,8 @@ import torch
 from PIL import Image, ImageDraw
 from torch import Tensor
 
-from undemon.eval.depth import PerImageMetric, atomic_write
+from undemon.eval.depth import PerImageMetric
+from undemon.io import atomic_open, atomic_write_text
 
 ArrayLike = Tensor | np.ndarray
 
@@ -254,14 +255,14 @@ def write_tum_trajectory(path: str | Path, timestamps: Sequence[float] | ArrayLi
         )
         for stamp, pose in zip(stamps, p, strict=True)
     ]
-    atomic_write(path, lambda handle: handle.write(("\n".join(lines) + "\n").encode()))
+    atomic_write_text(path, "\n".join(lines) + "\n")
 
 
 def write_kitti_trajectory(path: str | Path, poses: ArrayLike) -> None:
     """KITTI odometry file: the top 3x4 of each pose ``[N, 4, 4]``, 12 numbers row-major per line."""
     p = _f64(poses)
     lines = [" ".join(f"{v:.9e}" for v in pose[:3, :].flatten().tolist()) for pose in p]
-    atomic_write(path, lambda handle: handle.write(("\n".join(lines) + "\n").encode()))
+    atomic_write_text(path, "\n".join(lines) + "\n")
 
 
 def _nice_step(span: float, ticks: int = 5) -> float:
@@ -327,4 +328,5 @@ def plot_trajectory_png(
         y = legend_y + 16 * row
         draw.line((legend_x, y + 6, legend_x + 25, y + 6), fill=colour, width=2)
         draw.text((legend_x + 32, y), label, fill="black")
-    atomic_write(path, lambda handle: image.save(handle, format="PNG"))
+    with atomic_open(path) as handle:
+        image.save(handle, format="PNG")
