@@ -55,10 +55,10 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import secrets
 import shutil
-import tempfile
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -76,6 +76,7 @@ from undemon.data.synthetic_world import (
     scan_lidar,
 )
 from undemon.errors import DataError
+from undemon.io import atomic_open, atomic_write_bytes, atomic_write_text
 
 FORMAT_VERSION = 1
 FRAME_RATE = 10.0  # Hz
@@ -224,20 +225,9 @@ def velo_to_cam_entries(rig: Rig) -> list[tuple[str, str]]:
 # --------------------------------------------------------------------------------------------------
 
 
-def _atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """Run ``write`` on a temporary name beside ``path`` and rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def write_text(path: Path, text: str) -> None:
-    """Write a text file atomically."""
-    _atomic(path, lambda p: p.write_text(text))
+    """Write a text file atomically (UTF-8)."""
+    atomic_write_text(path, text)
 
 
 def write_calib_file(path: Path, entries: Sequence[tuple[str, str]]) -> None:
@@ -247,7 +237,8 @@ def write_calib_file(path: Path, entries: Sequence[tuple[str, str]]) -> None:
 
 def write_rgb_png(path: Path, image: np.ndarray) -> None:
     """8-bit RGB PNG from an (H,W,3) uint8 array."""
-    _atomic(path, lambda p: Image.fromarray(image, "RGB").save(p, format="PNG", compress_level=1))
+    with atomic_open(path) as handle:
+        Image.fromarray(image, "RGB").save(handle, format="PNG", compress_level=1)
 
 
 def encode_uint16(values: np.ndarray) -> np.ndarray:
@@ -261,13 +252,13 @@ def encode_uint16(values: np.ndarray) -> np.ndarray:
 def write_uint16_png(path: Path, values: np.ndarray) -> None:
     """16-bit grayscale PNG of ``encode_uint16(values)`` (H,W) (disparity or depth, 0 = invalid)."""
     encoded = encode_uint16(values)
-    _atomic(path, lambda p: Image.fromarray(encoded).save(p, format="PNG", compress_level=1))
+    with atomic_open(path) as handle:
+        Image.fromarray(encoded).save(handle, format="PNG", compress_level=1)
 
 
 def write_velodyne_bin(path: Path, points: np.ndarray) -> None:
     """KITTI Velodyne scan: (N,4) points x, y, z, reflectance as little-endian float32."""
-    data = np.ascontiguousarray(points, dtype="<f4").tobytes()
-    _atomic(path, lambda p: p.write_bytes(data))
+    atomic_write_bytes(path, np.ascontiguousarray(points, dtype="<f4").tobytes())
 
 
 def write_matrix_lines(path: Path, rows: Iterable[Iterable[float]], spec: str = "e") -> None:
@@ -601,7 +592,9 @@ def generate(root: str | Path, preset: str = "default", seed: int = 0, workers: 
     spec = PRESETS[preset]
     rig = make_rig(spec.height, spec.width)
     root.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
+    # mkdir, not mkdtemp: the folder becomes root, so it gets the umask's permissions (mkdtemp: 0700).
+    tmp = root.parent / f".{root.name}.partial-{secrets.token_hex(6)}"
+    tmp.mkdir()
     try:
         train, test = _plan_drives(spec)
         n_workers = spec.workers if workers is None else workers
