@@ -234,6 +234,19 @@ def test_bad_checkpoint_writes_nothing(tiny_dataset: Path, tmp_path: Path) -> No
     assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
 
 
+def test_unreadable_or_poseless_checkpoints_are_data_errors(checkpoint: Path, tmp_path: Path) -> None:
+    from undemon.eval.runner import load_nets_from_checkpoint
+
+    garbage = tmp_path / "garbage.ckpt"
+    garbage.write_bytes(b"\x00not a checkpoint at all" * 8)  # torch.load raises KeyError on these bytes
+    with pytest.raises(DataError, match=r"garbage\.ckpt: not a readable PyTorch checkpoint"):
+        load_nets_from_checkpoint(garbage)
+    dispnet, posenet, hparams = load_nets_from_checkpoint(checkpoint)
+    assert posenet is None and not dispnet.training and hparams["height"] == MODEL_SIZE[0]
+    with pytest.raises(DataError, match=r"last\.ckpt: no 'posenet\.\*' weights"):
+        load_nets_from_checkpoint(checkpoint, need_posenet=True)
+
+
 def test_unknown_eval_setting_names_the_key(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"eval\.max_dpeth"):
         run_from_config({"ckpt_path": "x", "data": {}, "eval": {"max_dpeth": 50}}, tmp_path)

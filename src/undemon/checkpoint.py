@@ -101,6 +101,43 @@ def _load_into(net: nn.Module, weights: Mapping[str, Tensor], path: Path, prefix
         raise DataError(path, f"'{prefix}.*' weights do not fit {type(net).__name__}: {first_line}") from None
 
 
+def _dispnet(state_dict: Mapping[str, Tensor], hparams: Mapping[str, Any], path: Path) -> DispNet:
+    weights = _subnet_state(state_dict, "dispnet")
+    if not weights:
+        raise DataError(path, "no 'dispnet.*' weights in state_dict")
+    # init_disp is left out: it only initialises the output biases, which the weights overwrite.
+    try:
+        net = DispNet(max_disp=float(hparams["model"]["max_disp"]))
+    except (TypeError, ValueError) as err:
+        raise DataError(path, f"hyper_parameters['model']['max_disp']: {err}") from None
+    _load_into(net, weights, path, "dispnet")
+    return net.eval()
+
+
+def _posenet(state_dict: Mapping[str, Tensor], hparams: Mapping[str, Any], path: Path) -> PoseNet | None:
+    """The PoseNet, or None when the checkpoint has no ``posenet.*`` weights."""
+    weights = _subnet_state(state_dict, "posenet")
+    if not weights:
+        return None
+    # pose_scale multiplies the outputs but is not a parameter, so it must come from the run's config.
+    if "pose_scale" not in hparams["model"]:
+        raise DataError(path, "hyper_parameters['model'] lacks 'pose_scale' (PoseNet's output scale)")
+    try:
+        net = PoseNet(
+            num_frames=int(hparams["num_frames"]),
+            height=int(hparams["height"]),
+            width=int(hparams["width"]),
+            pose_scale=float(hparams["model"]["pose_scale"]),
+        )
+    except (TypeError, ValueError) as err:
+        raise DataError(path, f"hyper_parameters do not build a PoseNet: {err}") from None
+    _load_into(net, weights, path, "posenet")
+    return net.eval()
+
+
+_NO_POSENET = "no 'posenet.*' weights: the run had no PoseNet (model=d or model=d_dis)"
+
+
 def build_dispnet(path: str | Path) -> tuple[DispNet, dict[str, Any]]:
     """The checkpoint's DispNet in eval mode on the CPU, and the checkpoint's hyperparameters.
 
@@ -112,16 +149,7 @@ def build_dispnet(path: str | Path) -> tuple[DispNet, dict[str, Any]]:
     """
     path = Path(path)
     state_dict, hparams = load_checkpoint(path)
-    weights = _subnet_state(state_dict, "dispnet")
-    if not weights:
-        raise DataError(path, "no 'dispnet.*' weights in state_dict")
-    # init_disp is left out: it only initialises the output biases, which the weights overwrite.
-    try:
-        net = DispNet(max_disp=float(hparams["model"]["max_disp"]))
-    except (TypeError, ValueError) as err:
-        raise DataError(path, f"hyper_parameters['model']['max_disp']: {err}") from None
-    _load_into(net, weights, path, "dispnet")
-    return net.eval(), hparams
+    return _dispnet(state_dict, hparams, path), hparams
 
 
 def build_posenet(path: str | Path) -> tuple[PoseNet, dict[str, Any]]:
@@ -132,17 +160,26 @@ def build_posenet(path: str | Path) -> tuple[PoseNet, dict[str, Any]]:
     """
     path = Path(path)
     state_dict, hparams = load_checkpoint(path)
-    weights = _subnet_state(state_dict, "posenet")
-    if not weights:
-        raise DataError(path, "no 'posenet.*' weights: the run had no PoseNet (model=d or model=d_dis)")
-    # pose_scale multiplies the outputs but is not a parameter, so it must come from the run's config.
-    if "pose_scale" not in hparams["model"]:
-        raise DataError(path, "hyper_parameters['model'] lacks 'pose_scale' (PoseNet's output scale)")
-    net = PoseNet(
-        num_frames=int(hparams["num_frames"]),
-        height=int(hparams["height"]),
-        width=int(hparams["width"]),
-        pose_scale=float(hparams["model"]["pose_scale"]),
-    )
-    _load_into(net, weights, path, "posenet")
-    return net.eval(), hparams
+    net = _posenet(state_dict, hparams, path)
+    if net is None:
+        raise DataError(path, _NO_POSENET)
+    return net, hparams
+
+
+def build_nets(
+    path: str | Path, need_posenet: bool = False
+) -> tuple[DispNet, PoseNet | None, dict[str, Any]]:
+    """``(DispNet, PoseNet or None, hyper_parameters)`` from one read of the checkpoint, nets in eval mode
+    on the CPU. PoseNet is None for a run without one (``model=d``/``d_dis``).
+
+    Raises:
+        DataError: see :func:`build_dispnet` and :func:`build_posenet` (the latter only with
+            ``need_posenet``).
+    """
+    path = Path(path)
+    state_dict, hparams = load_checkpoint(path)
+    dispnet = _dispnet(state_dict, hparams, path)
+    posenet = _posenet(state_dict, hparams, path)
+    if need_posenet and posenet is None:
+        raise DataError(path, _NO_POSENET)
+    return dispnet, posenet, hparams

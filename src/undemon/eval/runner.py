@@ -22,9 +22,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-import pickle
 import time
-import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from functools import partial
@@ -36,6 +34,7 @@ import torch
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, Dataset
 
+from undemon.checkpoint import build_nets
 from undemon.data.kitti import (
     ImageExt,
     KittiRawDataset,
@@ -55,7 +54,6 @@ from undemon.eval.depth import (
     METRIC_NAMES,
     DepthMetrics,
     GtLocation,
-    atomic_write,
     cached_gt_depths,
     disparity_to_depth_at_gt,
     ground_truth_depth,
@@ -76,6 +74,7 @@ from undemon.eval.pose import (
 from undemon.eval.published import DEPTH_COLUMNS, STEREO_COLUMNS, PublishedRow, markdown_table, published_rows
 from undemon.eval.stereo import MD1_STEREO_BASELINE, STEREO_METRIC_NAMES, StereoMetrics
 from undemon.geometry import pose_vec_to_mat
+from undemon.io import atomic_open, atomic_write_bytes
 
 PROTOCOLS: tuple[str, ...] = ("eigen", "kitti_stereo", "odometry")
 
@@ -145,47 +144,15 @@ def load_nets_from_checkpoint(
 ) -> tuple[nn.Module, nn.Module | None, dict[str, Any]]:
     """``(dispnet, posenet or None, hyper_parameters)`` from a Lightning checkpoint of ``UnDEMoN``.
 
-    Loaded with ``weights_only=True`` (a checkpoint may come from anyone: only tensors and plain
-    containers are accepted). The nets are rebuilt by ``UnDEMoN(**hyper_parameters)``, so the
-    architecture arguments are whatever training stored, and the weights are loaded strictly.
+    :func:`undemon.checkpoint.build_nets`: loaded with ``weights_only=True`` (a checkpoint may come from
+    anyone: only tensors and plain containers are accepted), the nets rebuilt from the stored
+    hyperparameters and their weights loaded strictly.
 
     Raises:
         DataError: missing/unreadable/unsafe file, missing hyperparameters, weights that do not fit, or
             ``need_posenet`` for a run without PoseNet.
     """
-    from undemon.model import UnDEMoN  # the LightningModule pulls in the losses; only needed here
-
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "checkpoint not found")
-    try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else "unsupported object"
-        raise DataError(path, f"refused (weights_only=True): {first}") from None
-    except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile) as err:
-        raise DataError(path, f"not a readable PyTorch checkpoint ({err})") from None
-    if not isinstance(checkpoint, Mapping) or not isinstance(checkpoint.get("state_dict"), Mapping):
-        raise DataError(path, "no 'state_dict' (expected a Lightning checkpoint of undemon.model.UnDEMoN)")
-    hparams = checkpoint.get("hyper_parameters")
-    if not isinstance(hparams, Mapping):
-        raise DataError(
-            path, "no 'hyper_parameters' (expected a Lightning checkpoint of undemon.model.UnDEMoN)"
-        )
-    try:
-        module = UnDEMoN(**hparams)
-    except (TypeError, ValueError, ConfigError) as err:
-        raise DataError(path, f"hyper_parameters do not build an UnDEMoN model: {err}") from None
-    try:
-        module.load_state_dict(checkpoint["state_dict"], strict=True)
-    except RuntimeError as err:
-        raise DataError(path, f"weights do not fit the model: {str(err).splitlines()[0]}") from None
-    posenet = getattr(module, "posenet", None)
-    if need_posenet and posenet is None:
-        raise DataError(
-            path, "no PoseNet in this checkpoint (a model=d or d_dis run): cannot evaluate odometry"
-        )
-    return module.dispnet.eval(), posenet.eval() if posenet is not None else None, dict(hparams)
+    return build_nets(path, need_posenet=need_posenet)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -321,7 +288,7 @@ Writer = Callable[[Path], None]
 
 
 def _bytes_writer(data: bytes) -> Writer:
-    return lambda path: atomic_write(path, lambda handle: handle.write(data))
+    return lambda path: atomic_write_bytes(path, data)
 
 
 def _csv_writer(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> Writer:
@@ -334,7 +301,12 @@ def _csv_writer(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> Wr
 
 def _npy_writer(array: Tensor) -> Writer:
     data = array.numpy().astype(np.float32)
-    return lambda path: atomic_write(path, lambda handle: np.save(handle, data))
+
+    def write(path: Path) -> None:
+        with atomic_open(path) as handle:
+            np.save(handle, data)
+
+    return write
 
 
 def _numbers(values: Mapping[str, Tensor | float]) -> dict[str, float]:
