@@ -17,12 +17,29 @@ class DataError(UndemonError):
     expected, e.g. ``splits/test_files.txt:12: expected '<folder> <frame> <l|r>', got 'foo'``.
     """
 
-    def __init__(self, path: str | Path, message: str, line: int | None = None) -> None:
+    def __init__(self, path: str | Path, message: str | None = None, line: int | None = None) -> None:
+        if message is None:
+            # Re-created from text: torch's DataLoader re-raises a worker's exception in the main process
+            # as ``DataError(formatted worker traceback)``, and unpickling passes ``str(error)``. The
+            # original one-line message is the text's last line, after "DataError: " for a traceback.
+            path, message, line = _split_message(str(path))
         self.path = str(path)
         self.line = line
         self.reason = message
         where = f"{self.path}:{line}" if line is not None else self.path
         super().__init__(f"{where}: {message}")
+
+
+def _split_message(text: str) -> tuple[str, str, int | None]:
+    """``(path, reason, line)`` of a DataError message ``<path>[:<line>]: <reason>`` (or a traceback
+    whose last line is ``...DataError: <message>``)."""
+    last = text.rstrip().rsplit("\n", 1)[-1]
+    _traceback, sep, message = last.partition("DataError: ")
+    where, _, reason = (message if sep else last).partition(": ")
+    path, colon, line = where.rpartition(":")
+    if colon and line.isdigit():
+        return path, reason, int(line)
+    return where, reason, None
 
 
 class ConfigError(UndemonError):
