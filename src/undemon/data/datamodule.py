@@ -18,13 +18,21 @@ Loaders yield the sample dict of :class:`undemon.data.kitti.KittiStereoDataset` 
 :func:`undemon.data.kitti.collate`; :meth:`KittiDataModule.on_after_batch_transfer` then runs the
 :class:`~undemon.data.augment.Augmenter` on the device, for training batches only. ``batch_size`` is per
 device: under DDP every process loads ``batch_size`` samples (Lightning shards the data with a
-``DistributedSampler``), so the effective batch is ``batch_size · devices · nodes``.
+``DistributedSampler``), so the effective batch is ``batch_size · devices · nodes``. Val/test images are
+sharded without repetition, so metrics reduced over the ranks count every image once.
 
 Reproducibility: the datasets draw no random numbers (augmentation happens after the transfer), the
-shuffle order and worker seeds come from a ``torch.Generator`` seeded with ``torch.initial_seed()``
-(set by ``seed_everything``), and the augmenter has its own generator seeded with
+worker seeds come from a ``torch.Generator`` seeded with ``torch.initial_seed()`` (set by
+``seed_everything``), and the augmenter has its own generator seeded with
 ``torch.initial_seed() + global_rank``. With ``seed_everything(seed, workers=True)`` Lightning also
 seeds every worker's ``random``/``numpy``/``torch``.
+
+Resume: the train loader is a :class:`~undemon.resilience.ResumableDataLoader` over a
+:class:`~undemon.resilience.ResumableSampler` (epoch ``e`` is shuffled with ``torch.initial_seed() + e``
+and sharded by rank, so Lightning keeps it under DDP), whose position inside the epoch Lightning saves
+in the checkpoint; the augmentation generator is exposed through :meth:`KittiDataModule.rng_generators`
+for :class:`~undemon.resilience.RNGStateCallback`. A resumed run therefore sees the remaining batches of
+the interrupted epoch, augmented as they would have been.
 """
 
 from __future__ import annotations
@@ -36,6 +44,7 @@ from typing import Any
 
 import lightning.pytorch as pl
 import torch
+from lightning.pytorch.overrides.distributed import UnrepeatedDistributedSampler
 from torch.utils.data import DataLoader
 
 from undemon.data.augment import AugmentConfig, Augmenter
@@ -50,6 +59,7 @@ from undemon.data.kitti import (
 )
 from undemon.data.stereo_folder import StereoFolderDataset
 from undemon.errors import ConfigError
+from undemon.resilience import ResumableDataLoader, ResumableSampler
 
 MODES = ("raw", "stereo2015", "odometry", "stereo_folder")
 GT_SOURCES = ("velodyne", "dense", "none")
@@ -307,47 +317,73 @@ class KittiDataModule(pl.LightningDataModule):
 
     # ---- loaders -----------------------------------------------------------------------------------
 
-    def _loader(self, name: str, train: bool) -> DataLoader:
+    def _loader_kwargs(self) -> dict[str, Any]:
         cfg = self.config
         generator = torch.Generator()
         generator.manual_seed(torch.initial_seed())
-        return DataLoader(
-            self.datasets[name],
-            batch_size=cfg.batch_size,
-            shuffle=train,
-            drop_last=train,
-            num_workers=cfg.num_workers,
-            persistent_workers=cfg.num_workers > 0,
-            pin_memory=cfg.pin_memory and torch.cuda.is_available(),
-            collate_fn=collate,
-            generator=generator,
-        )
+        return {
+            "batch_size": cfg.batch_size,
+            "num_workers": cfg.num_workers,
+            "persistent_workers": cfg.num_workers > 0,
+            "pin_memory": cfg.pin_memory and torch.cuda.is_available(),
+            "collate_fn": collate,
+            "generator": generator,
+        }
+
+    def _loader(self, name: str) -> DataLoader:
+        dataset = self.datasets[name]
+        sampler = None
+        if self.trainer is not None and self.trainer.world_size > 1:
+            # Lightning would shard with a DistributedSampler, which repeats images to even out the
+            # ranks, and the metrics would count them twice. Here every image goes to exactly one rank
+            # (the ranks may differ by one batch; the metrics are reduced once, at epoch end).
+            sampler = UnrepeatedDistributedSampler(
+                dataset,
+                num_replicas=self.trainer.world_size,
+                rank=self.trainer.global_rank,
+                shuffle=False,
+            )
+        return DataLoader(dataset, sampler=sampler, shuffle=False, drop_last=False, **self._loader_kwargs())
 
     def train_dataloader(self) -> DataLoader:
         if "train" not in self.datasets:
             self.setup("fit")
-        return self._loader("train", train=True)
+        dataset = self.datasets["train"]
+        world_size, rank = (self.trainer.world_size, self.trainer.global_rank) if self.trainer else (1, 0)
+        sampler = ResumableSampler(
+            dataset,
+            num_replicas=world_size,
+            rank=rank,
+            shuffle=True,
+            seed=torch.initial_seed(),
+        )
+        return ResumableDataLoader(dataset, sampler=sampler, drop_last=True, **self._loader_kwargs())
 
     def val_dataloader(self) -> DataLoader | list:
         if "val" not in self.datasets:
             self.setup("validate")
         # An empty list is Lightning's "no validation" (stereo folders have no val split by default).
-        return self._loader("val", train=False) if "val" in self.datasets else []
+        return self._loader("val") if "val" in self.datasets else []
 
     def test_dataloader(self) -> DataLoader:
         if "test" not in self.datasets:
             self.setup("test")
-        return self._loader("test", train=False)
+        return self._loader("test")
 
     # ---- augmentation ------------------------------------------------------------------------------
 
-    def augment(self, batch: dict[str, Any]) -> dict[str, Any]:
-        """Apply the training augmentation to a batch on its device (own seeded generator)."""
+    def rng_generators(self) -> dict[str, torch.Generator]:
+        """The augmentation generator (created on first use, seeded ``torch.initial_seed() + rank``),
+        whose state :class:`~undemon.resilience.RNGStateCallback` checkpoints and restores."""
         if self._aug_generator is None:
             rank = self.trainer.global_rank if self.trainer is not None else 0
             self._aug_generator = torch.Generator()
             self._aug_generator.manual_seed(torch.initial_seed() + rank)
-        return self.augmenter(batch, generator=self._aug_generator)
+        return {"augment": self._aug_generator}
+
+    def augment(self, batch: dict[str, Any]) -> dict[str, Any]:
+        """Apply the training augmentation to a batch on its device (own seeded generator)."""
+        return self.augmenter(batch, generator=self.rng_generators()["augment"])
 
     def on_after_batch_transfer(self, batch: dict[str, Any], dataloader_idx: int) -> dict[str, Any]:
         """Augment training batches (after they reach the device); other batches pass unchanged."""
