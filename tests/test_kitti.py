@@ -565,6 +565,16 @@ def test_odometry_pose_file_too_short(tmp_path: Path) -> None:
         KittiOdometryDataset(tmp_path, split, 32, 64, num_frames=3, with_gt=True)[0]
 
 
+def test_odometry_test_list_is_read_as_pairs(tiny_dataset: Path) -> None:
+    # monodepth2's lists (and the synthetic world's) name the pairs (i, i+1): the last line's t+1 exists.
+    root = tiny_dataset / "odometry"
+    dataset = KittiOdometryDataset(root, root / "test_files_09.txt", 32, 64, num_frames=2, with_gt=True)
+    poses = read_poses(root / "poses" / "09.txt")
+    assert len(dataset) == len(poses) - 1
+    last = dataset[len(dataset) - 1]
+    assert last["sources"].shape == (1, 3, 32, 64) and last["gt_poses"].shape == (1, 4, 4)
+
+
 def test_stereo2015_dataset_gt(tmp_path: Path) -> None:
     training = tmp_path / "training"
     for sub in ("image_2", "image_3", "disp_noc_0", "calib_cam_to_cam"):

@@ -370,7 +370,9 @@ def test_layout_and_split_files(tiny_dataset: Path) -> None:
     seq = odometry / "sequences" / "09"
     times = np.loadtxt(seq / "times.txt")
     poses = np.loadtxt(odometry / "poses" / "09.txt")
-    assert len(lines) == len(times) == len(poses) == len(list((seq / "image_2").glob("*.png")))
+    assert len(times) == len(poses) == len(list((seq / "image_2").glob("*.png")))
+    # monodepth2's odometry lists name the pairs (i, i+1): one line fewer than frames (1590 for 1591).
+    assert [int(frame) for _, frame, _ in lines] == list(range(len(poses) - 1))
     assert np.allclose(np.diff(times), 0.1, atol=0.005)
     assert np.allclose(poses[0], np.eye(4)[:3].reshape(-1))
     steps = np.linalg.norm(np.diff(poses[:, [3, 7, 11]], axis=0), axis=1)

@@ -14,8 +14,9 @@ KITTI-like rig and writes, under ``root`` (layout in docs/design.md):
   in the monodepth format. Each pair comes from its own scene, unrelated to the raw drives.
 * ``odometry/``: ``sequences/XX/image_2|image_3/%06d.png``, ``calib.txt``, ``times.txt``,
   ``poses/XX.txt`` (pose of camera 0 at frame i in the camera-0 frame of frame 0, 3x4 row-major),
-  ``test_files_XX.txt`` (``<seq> <frame> l``) for the test sequences 09/10 and ``train_files.txt`` /
-  ``val_files.txt`` for the others.
+  ``test_files_XX.txt`` (``<seq> <frame> l``, one line per pair ``(i, i+1)``: frames 0 … n-2, as
+  monodepth2's lists) for the test sequences 09/10 and ``train_files.txt`` / ``val_files.txt`` for the
+  others.
 * ``manifest.json``, written last: format version, preset, seed, sizes, counts, rig, timing.
 
 The rig: cameras 2 and 3 sit 0.06 m left and 0.48 m right of camera 0 (baseline exactly 0.54 m) at
@@ -510,7 +511,10 @@ def _write_metadata(
         relative = np.linalg.inv(poses[0]) @ poses
         write_matrix_lines(odometry / "poses" / f"{seq:02d}.txt", relative[:, :3].reshape(n, 12))
         if seq in (9, 10):
-            write_text(odometry / f"test_files_{seq:02d}.txt", "".join(f"{seq} {i} l\n" for i in range(n)))
+            # monodepth2's lists name the pairs (i, i+1): n-1 lines (1590 for the 1591 frames of seq 09).
+            write_text(
+                odometry / f"test_files_{seq:02d}.txt", "".join(f"{seq} {i} l\n" for i in range(n - 1))
+            )
         else:
             for i in range(1, n - 1):
                 odo_lines["val" if i % preset.val_every == 0 else "train"].append(f"{seq} {i} l")
