@@ -21,6 +21,7 @@ Conventions
 
 from __future__ import annotations
 
+import functools
 import re
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -845,19 +846,10 @@ class KittiOdometryDataset(KittiStereoDataset):
 
     kind = "odometry"
 
-    def __init__(
-        self,
-        root: str | Path,
-        split_file: str | Path,
-        height: int,
-        width: int,
-        num_frames: int = 1,
-        image_ext: ImageExt = "auto",
-        with_gt: bool = False,
-        split_format: str | None = None,
-    ) -> None:
-        super().__init__(root, split_file, height, width, num_frames, image_ext, with_gt, split_format)
-        self._poses: dict[str, np.ndarray] = {}
+    @functools.cached_property
+    def _poses(self) -> dict[str, np.ndarray]:
+        """Per-instance cache of :meth:`poses` (created on first use, so no ``__init__`` of its own)."""
+        return {}
 
     def image_stem(self, entry: SplitEntry, cam: int, offset: int) -> Path:
         return self.root / "sequences" / entry.folder / f"image_{cam}" / f"{entry.frame + offset:06d}"

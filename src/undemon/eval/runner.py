@@ -356,13 +356,40 @@ class _Job:
     timing: dict[str, float]
 
 
-def _prediction_files(raw: Tensor, processed: Tensor | None, settings: EvalSettings) -> dict[str, Writer]:
-    if not settings.save_predictions:
-        return {}
-    files = {"disparities.npy": _npy_writer(raw)}
-    if processed is not None:
-        files["disparities_pp.npy"] = _npy_writer(processed)
-    return files
+def _model_pass(
+    dispnet: nn.Module, dataset: KittiRawDataset | KittiStereo2015Dataset, job: _Job
+) -> tuple[Tensor, Tensor | None, list[dict[str, Any]]]:
+    """:func:`predict_disparities` over ``dataset`` (files checked first), timed as ``model_pass``."""
+    dataset.check_files()
+    started = time.perf_counter()
+    settings = job.settings
+    out = predict_disparities(
+        dispnet, _loader(dataset, settings), _device(settings.device), settings.post_process
+    )
+    job.timing["model_pass"] = time.perf_counter() - started
+    return out
+
+
+def _disparity_result(
+    job: _Job,
+    metrics: dict[str, float],
+    counts: dict[str, int],
+    per_image: Writer,
+    disparities: tuple[Tensor, Tensor | None],
+    published: Sequence[PublishedRow],
+    columns: Sequence[str],
+) -> _Result:
+    """The result of a DispNet protocol (eigen, kitti_stereo): our one table row, ``per_image.csv`` and,
+    with ``save_predictions``, ``disparities.npy`` (+ ``disparities_pp.npy``)."""
+    settings = job.settings
+    files = {"per_image.csv": per_image}
+    if settings.save_predictions:
+        raw, processed = disparities
+        files["disparities.npy"] = _npy_writer(raw)
+        if processed is not None:
+            files["disparities_pp.npy"] = _npy_writer(processed)
+    row = {"method": settings.method, "supervision": "MS", **metrics}
+    return _Result(metrics, counts, [row], published, columns, files)
 
 
 def _eval_eigen(dispnet: nn.Module, job: _Job) -> _Result:
@@ -377,12 +404,7 @@ def _eval_eigen(dispnet: nn.Module, job: _Job) -> _Result:
     job.timing["ground_truth"] = time.perf_counter() - started
 
     dataset = KittiRawDataset(job.root, job.split_file, *job.size, image_ext=job.image_ext)
-    dataset.check_files()
-    started = time.perf_counter()
-    raw, processed, extras = predict_disparities(
-        dispnet, _loader(dataset, settings), _device(settings.device), settings.post_process
-    )
-    job.timing["model_pass"] = time.perf_counter() - started
+    raw, processed, extras = _model_pass(dispnet, dataset, job)
 
     started = time.perf_counter()
     metric = DepthMetrics(
@@ -401,15 +423,14 @@ def _eval_eigen(dispnet: nn.Module, job: _Job) -> _Result:
         {**row, "folder": entry.folder, "frame": entry.frame}
         for row, entry in zip(metric.per_image(), job.entries, strict=True)
     ]
-    files = {"per_image.csv": _csv_writer(rows, ["index", "folder", "frame", *METRIC_NAMES])}
-    files.update(_prediction_files(raw, processed, settings))
-    return _Result(
+    return _disparity_result(
+        job,
         metrics,
         metric.counts(),
-        [{"method": settings.method, "supervision": "MS", **metrics}],
+        _csv_writer(rows, ["index", "folder", "frame", *METRIC_NAMES]),
+        (raw, processed),
         published_rows("eigen", settings.max_depth),
         DEPTH_COLUMNS,
-        files,
     )
 
 
@@ -418,12 +439,7 @@ def _eval_stereo(dispnet: nn.Module, job: _Job) -> _Result:
     dataset = KittiStereo2015Dataset(
         job.root, job.split_file, *job.size, image_ext=job.image_ext, with_gt=True
     )
-    dataset.check_files()
-    started = time.perf_counter()
-    raw, processed, extras = predict_disparities(
-        dispnet, _loader(dataset, settings), _device(settings.device), settings.post_process
-    )
-    job.timing["model_pass"] = time.perf_counter() - started
+    raw, processed, extras = _model_pass(dispnet, dataset, job)
 
     started = time.perf_counter()
     metric = StereoMetrics(settings.min_depth, settings.max_depth, keep_per_image=True)
@@ -442,15 +458,14 @@ def _eval_stereo(dispnet: nn.Module, job: _Job) -> _Result:
         {**row, "image": f"{entry.frame:06d}_10"}
         for row, entry in zip(metric.per_image(), job.entries, strict=True)
     ]
-    files = {"per_image.csv": _csv_writer(rows, ["index", "image", *STEREO_METRIC_NAMES])}
-    files.update(_prediction_files(raw, processed, settings))
-    return _Result(
+    return _disparity_result(
+        job,
         metrics,
         metric.counts(),
-        [{"method": settings.method, "supervision": "MS", **metrics}],
+        _csv_writer(rows, ["index", "image", *STEREO_METRIC_NAMES]),
+        (raw, processed),
         published_rows("kitti_stereo"),
         STEREO_COLUMNS,
-        files,
     )
 
 
