@@ -61,6 +61,20 @@ def test_content_and_parent_folders(tmp_path: Path, writer: str) -> None:
     assert [p.name for p in target.parent.iterdir()] == ["out.bin"]
 
 
+def test_without_fsync_the_write_is_still_atomic(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[int] = []
+    monkeypatch.setattr(os, "fsync", calls.append)
+    atomic_write_text(tmp_path / "a.txt", "x", durable=False)
+    with atomic_path(tmp_path / "b.bin", durable=False) as tmp:
+        tmp.write_bytes(b"y")
+    assert (
+        calls == [] and (tmp_path / "a.txt").read_text() == "x" and (tmp_path / "b.bin").read_bytes() == b"y"
+    )
+    atomic_write_text(tmp_path / "a.txt", "z")
+    assert len(calls) == 2  # the file, then the folder
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.bin"]
+
+
 def test_text_is_utf8_and_newlines_are_kept(tmp_path: Path) -> None:
     atomic_write_text(tmp_path / "t.md", "δ<1.25\r\nx\n")
     assert (tmp_path / "t.md").read_bytes() == "δ<1.25\r\nx\n".encode()

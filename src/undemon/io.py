@@ -6,7 +6,9 @@ Every writer in undemon goes through here. The recipe is the same for all of the
    ``.<target name>.<random>.undemon-partial`` and created with mode ``0o666`` so that the umask applies
    exactly as for a plain ``open()`` (``tempfile.mkstemp`` would make every file ``0600``);
 2. the content is written, flushed and ``fsync``-ed;
-3. ``os.replace`` puts it over the target, and the folder is ``fsync``-ed so the rename is durable;
+3. ``os.replace`` puts it over the target, and the folder is ``fsync``-ed so the rename is durable
+   (``durable=False`` skips both ``fsync`` calls: for files inside a staging folder that is itself renamed
+   into place once complete, where a crash discards the whole folder anyway);
 4. on any failure (an exception in the writer, a full disk, a failed rename) the temporary file is
    removed and the target keeps its previous content.
 
@@ -75,13 +77,14 @@ def _create_temp(target: Path) -> tuple[Path, int]:
             continue
 
 
-def _publish(tmp: Path, target: Path) -> None:
+def _publish(tmp: Path, target: Path, durable: bool) -> None:
     os.replace(tmp, target)
-    _fsync_dir(target.parent)
+    if durable:
+        _fsync_dir(target.parent)
 
 
 @contextmanager
-def atomic_open(path: StrPath) -> Iterator[BinaryIO]:
+def atomic_open(path: StrPath, *, durable: bool = True) -> Iterator[BinaryIO]:
     """Binary handle on a temporary file that replaces ``path`` when the ``with`` block ends normally.
 
     ``with atomic_open(out / "gt.npz") as f: np.savez_compressed(f, data=x)``. If the block raises, the
@@ -93,15 +96,16 @@ def atomic_open(path: StrPath) -> Iterator[BinaryIO]:
         with os.fdopen(fd, "wb") as handle:
             yield handle
             handle.flush()
-            os.fsync(handle.fileno())
-        _publish(tmp, target)
+            if durable:
+                os.fsync(handle.fileno())
+        _publish(tmp, target, durable)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
 
 
 @contextmanager
-def atomic_path(path: StrPath) -> Iterator[Path]:
+def atomic_path(path: StrPath, *, durable: bool = True) -> Iterator[Path]:
     """Name of a temporary file (created empty) that replaces ``path`` when the ``with`` block ends.
 
     For writers that need a file name: ``with atomic_path(target) as tmp: torch.onnx.export(m, x, tmp)``.
@@ -113,26 +117,27 @@ def atomic_path(path: StrPath) -> Iterator[Path]:
     os.close(fd)
     try:
         yield tmp
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        _publish(tmp, target)
+        if durable:
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        _publish(tmp, target, durable)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
 
 
-def atomic_write_bytes(path: StrPath, data: bytes) -> None:
+def atomic_write_bytes(path: StrPath, data: bytes, *, durable: bool = True) -> None:
     """Write ``data`` to ``path`` atomically (parent folders are created)."""
-    with atomic_open(path) as handle:
+    with atomic_open(path, durable=durable) as handle:
         handle.write(data)
 
 
-def atomic_write_text(path: StrPath, text: str, encoding: str = "utf-8") -> None:
+def atomic_write_text(path: StrPath, text: str, encoding: str = "utf-8", *, durable: bool = True) -> None:
     """Write ``text`` to ``path`` atomically, encoded with ``encoding``; newlines are written as given."""
-    atomic_write_bytes(path, text.encode(encoding))
+    atomic_write_bytes(path, text.encode(encoding), durable=durable)
 
 
 def remove_stale_temps(directory: StrPath) -> list[Path]:

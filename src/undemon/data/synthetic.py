@@ -222,13 +222,14 @@ def velo_to_cam_entries(rig: Rig) -> list[tuple[str, str]]:
 
 
 # --------------------------------------------------------------------------------------------------
-# Atomic format writers
+# Atomic format writers. The world is written into a staging folder that is renamed into place once
+# complete (see generate), so single files need no fsync: a crash discards the whole staging folder.
 # --------------------------------------------------------------------------------------------------
 
 
 def write_text(path: Path, text: str) -> None:
     """Write a text file atomically (UTF-8)."""
-    atomic_write_text(path, text)
+    atomic_write_text(path, text, durable=False)
 
 
 def write_calib_file(path: Path, entries: Sequence[tuple[str, str]]) -> None:
@@ -238,7 +239,7 @@ def write_calib_file(path: Path, entries: Sequence[tuple[str, str]]) -> None:
 
 def write_rgb_png(path: Path, image: np.ndarray) -> None:
     """8-bit RGB PNG from an (H,W,3) uint8 array."""
-    with atomic_open(path) as handle:
+    with atomic_open(path, durable=False) as handle:
         Image.fromarray(image, "RGB").save(handle, format="PNG", compress_level=1)
 
 
@@ -253,13 +254,13 @@ def encode_uint16(values: np.ndarray) -> np.ndarray:
 def write_uint16_png(path: Path, values: np.ndarray) -> None:
     """16-bit grayscale PNG of ``encode_uint16(values)`` (H,W) (disparity or depth, 0 = invalid)."""
     encoded = encode_uint16(values)
-    with atomic_open(path) as handle:
+    with atomic_open(path, durable=False) as handle:
         Image.fromarray(encoded).save(handle, format="PNG", compress_level=1)
 
 
 def write_velodyne_bin(path: Path, points: np.ndarray) -> None:
     """KITTI Velodyne scan: (N,4) points x, y, z, reflectance as little-endian float32."""
-    atomic_write_bytes(path, np.ascontiguousarray(points, dtype="<f4").tobytes())
+    atomic_write_bytes(path, np.ascontiguousarray(points, dtype="<f4").tobytes(), durable=False)
 
 
 def write_matrix_lines(path: Path, rows: Iterable[Iterable[float]], spec: str = "e") -> None:
