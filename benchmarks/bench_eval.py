@@ -97,10 +97,10 @@ class FastDepthMaps:
     """Prototype of a faster ``generate_depth_map`` with the same output.
 
     * the calibration of a date is parsed once (the project re-reads both text files per frame);
-    * ``velo_to_image`` is applied as ``xyz @ M[:, :3].T + M[:, 3]`` on the three coordinate columns,
-      without concatenating a column of ones (one ``N,4`` float64 copy less);
-    * points outside the image are dropped before the scatter and the scatter writes into a flat
-      ``H·W`` map with ``np.minimum.at`` on linear indices (one index array instead of two).
+    * only the three coordinate columns of the points in front are converted to float64 (the project
+      converts the whole ``N,4`` scan, then filters);
+    * the scatter writes into a flat ``H·W`` map with ``np.minimum.at`` on linear indices (one index
+      array instead of a row/column pair).
     """
 
     def __init__(self) -> None:
@@ -125,7 +125,8 @@ class FastDepthMaps:
         matrix, (height, width) = self._matrix(calib_dir, cam)
         points = load_velodyne(velo_path)
         points = points[points[:, 0] >= 0, :3].astype(np.float64)
-        projected = points @ matrix[:, :3].T + matrix[:, 3]
+        # The same einsum as the project (bit-identical coordinates); BLAS threads only slow it down.
+        projected = np.einsum("ij,nj->ni", matrix[:, :3], points) + matrix[:, 3]
         u = np.round(projected[:, 0] / projected[:, 2]) - 1
         v = np.round(projected[:, 1] / projected[:, 2]) - 1
         inside = (u >= 0) & (v >= 0) & (u < width) & (v < height)
@@ -134,6 +135,39 @@ class FastDepthMaps:
         np.minimum.at(flat, index, points[inside, 0])
         flat[np.isinf(flat) | (flat < 0)] = 0.0
         return flat.reshape(height, width).astype(np.float32)
+
+
+def fast_evaluate(
+    gts: list[Any], focal: list[float], baseline: list[float], preds: list[Any]
+) -> tuple[float, Any]:
+    """Prototype of a cheaper ``DepthMetrics.image_errors``: slice the crop box first, then mask.
+
+    The project builds a full-size crop mask per image and ANDs it with the depth-range mask over the
+    whole map; slicing ``[top:bottom, left:right]`` first touches only the cropped ~54 % of the pixels
+    (Garg crop) and allocates no mask of the full size. The selected pixels come out in the same
+    row-major order, so the float64 errors are the same numbers.
+    """
+    import torch
+
+    from undemon.eval.depth import crop_box, disparity_to_depth_at_gt, error_vector
+
+    started = time.perf_counter()
+    sums = torch.zeros(7, dtype=torch.float64)
+    count = 0
+    for i, gt in enumerate(gts):
+        gt_t = torch.from_numpy(gt)
+        depth = disparity_to_depth_at_gt(preds[i % len(preds)], tuple(gt_t.shape), focal[i], baseline[i])
+        top, bottom, left, right = crop_box(*gt_t.shape, "garg")
+        g = gt_t[top:bottom, left:right]
+        mask = (g > 1e-3) & (g < 80.0)
+        if not bool(mask.any()):
+            continue
+        p = depth[top:bottom, left:right][mask].double().clamp(1e-3, 80.0)
+        sums += error_vector(g[mask].double(), p)
+        count += 1
+    names = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+    values = {k: float(v) for k, v in zip(names, (sums / count).unbind(), strict=True)}
+    return time.perf_counter() - started, values
 
 
 # ----------------------------------------------------------------------------------- KITTI scale
@@ -206,6 +240,10 @@ def eval_case(
     _, gt_frame_peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
 
+    fast_eval_seconds, fast_metrics = fast_evaluate(gts, focal, baseline, preds)
+    fast_eval_seconds = min(fast_eval_seconds, fast_evaluate(gts, focal, baseline, preds)[0])
+    metric_diff = max(abs(metrics[k] - fast_metrics[k]) for k in metrics)
+
     fast = FastDepthMaps()
     t0 = time.perf_counter()
     fast_maps = [fast(s.calib_dir, s.velo_path, s.cam) for s in sources]
@@ -248,7 +286,10 @@ def eval_case(
             "gt_seconds": fast_seconds,
             "speedup": gt_best / fast_seconds,
             "identical_maps": identical,
-            "eigen_eval_seconds": fast_seconds + eval_best,
+            "eval_seconds": fast_eval_seconds,
+            "eval_speedup": eval_best / fast_eval_seconds,
+            "eval_max_abs_metric_diff": metric_diff,
+            "eigen_eval_seconds": fast_seconds + fast_eval_seconds,
         },
         "peak_rss_mb": round(bc.peak_rss_mb(), 1),
     }
@@ -270,6 +311,9 @@ def _kitti_scale(frames: int, focal: float, baseline: float, fast: FastDepthMaps
         fast_maps = [fast(s.calib_dir, s.velo_path, s.cam) for s in sources]
         fast_seconds = time.perf_counter() - t0
         identical = all(np.array_equal(a, b) for a, b in zip(gts, fast_maps, strict=True))
+        fast_eval_seconds, _ = fast_evaluate(
+            gts, [focal] * frames, [baseline] * frames, _predictions(*PRED_SIZE)
+        )
     scale = 697 / frames
     return {
         "frames_measured": frames,
@@ -279,6 +323,7 @@ def _kitti_scale(frames: int, focal: float, baseline: float, fast: FastDepthMaps
         "eval_seconds_697": eval_seconds * scale,
         "eigen_eval_seconds_697": (gt_seconds + eval_seconds) * scale,
         "prototype_gt_seconds_697": fast_seconds * scale,
+        "prototype_eval_seconds_697": fast_eval_seconds * scale,
         "prototype_identical_maps": identical,
     }
 
@@ -327,7 +372,17 @@ def print_tables(result: dict[str, Any]) -> None:
         )
     bc.print_table(
         "Eigen evaluation (GT from Velodyne + metrics; model pass excluded)",
-        ["data", "GT s", "eval s", "GT+eval s", "prototype GT s", "identical", "peak RSS MB"],
+        [
+            "data",
+            "GT s",
+            "eval s",
+            "GT+eval s",
+            "proto GT s",
+            "proto eval s",
+            "proto GT+eval s",
+            "identical",
+            "peak RSS MB",
+        ],
         rows,
     )
     g = c["gt_cache"]

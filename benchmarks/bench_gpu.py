@@ -41,6 +41,12 @@ GPU_ROWS: tuple[tuple[int, str, bool], ...] = (
 COMPILE_ALLOWANCE_S = 60.0
 
 
+def _label(row: tuple[int, str, bool]) -> str:
+    batch, precision, compiled = row
+    dtype = "bf16" if precision.startswith("bf16") else "fp32"
+    return f"gpu b{batch} {dtype} {'compile' if compiled else 'eager'}"
+
+
 def gpu_inference(height: int, width: int, repeats: int) -> dict[str, Any]:
     """DispNet inference on the GPU: fp32 and bf16 autocast, batch 1 and 8, ``inference_mode``."""
     import torch
@@ -78,11 +84,11 @@ def run(budget: float = 270.0, quick: bool = False, steps: int | None = None) ->
     steps = steps or (2 if quick else 20)
     result: dict[str, Any] = {"machine": bc.machine_info(), "size": [height, width], "rows": {}}
     if not torch.cuda.is_available():
-        result["message"] = (
-            "no CUDA device: GPU rows skipped; CPU reference row (fp32 eager, batch 4) instead"
-        )
-        print(result["message"], flush=True)
         batch = 2 if quick else 4
+        result["message"] = f"no CUDA device: GPU rows skipped; CPU reference row (fp32 eager, batch {batch})"
+        print(result["message"], flush=True)
+        for label in map(_label, GPU_ROWS):
+            result["rows"][label] = {"skipped": "no CUDA device"}
         result["rows"][f"cpu b{batch} fp32 eager"] = bench_train.train_case(
             "d_dis_p", height, width, batch, steps=2, warmup=1, preset=preset
         )
@@ -98,8 +104,7 @@ def run(budget: float = 270.0, quick: bool = False, steps: int | None = None) ->
     for batch, precision, compiled in GPU_ROWS:
         if quick and batch == 8:
             continue
-        dtype = "bf16" if precision.startswith("bf16") else "fp32"
-        label = f"gpu b{batch} {dtype} {'compile' if compiled else 'eager'}"
+        label = _label((batch, precision, compiled))
         spent = time.perf_counter() - started
         need = 20.0 + (COMPILE_ALLOWANCE_S if compiled else 0.0)
         if spent + need > budget:

@@ -146,7 +146,9 @@ def run(
         cases[key + "+cached_decode"] = bc.run_isolated(
             "bench_loader:loader_case", inline=quick, threads=threads, cached_decode=True, **common
         )
-    result: dict[str, Any] = {"cases": cases}
+    h, w, b = sizes[0]
+    # The recipe's size is the headline (loader_over_step_rate); the paper's size is reported beside it.
+    result: dict[str, Any] = {"cases": cases, "headline_case": f"{h}x{w}b{b}"}
     if step_rates:
         add_step_ratios(result, step_rates)
     return result

@@ -39,7 +39,6 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "channels_last": {"channels_last": True, "bf16": False, "compile": False, "mode": "inference"},
     "bf16_autocast": {"channels_last": False, "bf16": True, "compile": False, "mode": "inference"},
     "bf16_channels_last": {"channels_last": True, "bf16": True, "compile": False, "mode": "inference"},
-    "compile": {"channels_last": False, "bf16": False, "compile": True, "mode": "inference"},
     "compile_channels_last": {"channels_last": True, "bf16": False, "compile": True, "mode": "inference"},
     "compile_bf16_channels_last": {"channels_last": True, "bf16": True, "compile": True, "mode": "inference"},
 }

@@ -186,6 +186,7 @@ def train_case(
     threads: int | None = None,
     accelerator: str = "cpu",
     compile_nets: bool = False,
+    fused_ssim_patch: bool = False,
 ) -> dict[str, Any]:
     """Full steps (Trainer) interleaved with bare forward+backward steps; one spawned child runs this.
 
@@ -193,7 +194,8 @@ def train_case(
     DataLoader (workers decode PNGs while the step runs), bare steps are then skipped.
     ``channels_last``, ``precision`` (a Lightning precision string) and ``compile_nets`` (each net wrapped
     in ``torch.compile``) are the model-level switches the issue asks about; ``accelerator="gpu"`` runs
-    on the first CUDA device (``benchmarks/bench_gpu.py``).
+    on the first CUDA device (``benchmarks/bench_gpu.py``). ``fused_ssim_patch`` swaps
+    ``undemon.losses.ssim`` for :func:`fused_ssim` in this process, to measure that proposal end to end.
     """
     import torch
     from lightning.pytorch import Callback, Trainer, seed_everything
@@ -204,6 +206,10 @@ def train_case(
 
     if threads:
         torch.set_num_threads(threads)
+    if fused_ssim_patch:
+        import undemon.losses
+
+        undemon.losses.ssim = fused_ssim  # appearance_loss looks the name up at call time
     warnings.filterwarnings("ignore")  # Lightning's "few workers" / "no val" advice is not the point here
     seed_everything(0, workers=True)
     data_cfg, model_cfg, cfg = data_config(preset, height, width, batch_size, model_name)
@@ -216,8 +222,10 @@ def train_case(
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
     if compile_nets:
-        for name, net in model.nets().items():
-            setattr(model, name, torch.compile(net))
+        # nn.Module.compile() compiles in place: parameter names (and so checkpoints) stay unchanged,
+        # unlike wrapping in torch.compile(), which prefixes them with "_orig_mod.".
+        for net in model.nets().values():
+            net.compile()
     autocast_dtype = torch.bfloat16 if precision.startswith("bf16") else None
     autocast_dtype = torch.float16 if precision.startswith("16") else autocast_dtype
     total_steps = warmup + steps
@@ -328,6 +336,7 @@ def train_case(
         "peak_rss_mb_full": round(rss_full, 1),
         "accelerator": accelerator,
         "compile": compile_nets,
+        "fused_ssim_patch": fused_ssim_patch,
         "device": torch.cuda.get_device_name(0) if on_gpu else bc.cpu_model(),
         "gpu_peak_mb_bare": gpu_bare,
         "gpu_peak_mb_full": gpu_full,
@@ -349,17 +358,22 @@ def train_case(
 
 
 # ------------------------------------------------------------------------------------- prototypes
-def fused_ssim(x: Any, y: Any) -> Any:
-    """SSIM map (valid 3x3 box window) with one pooling call over the five stacked moment maps.
+def fused_ssim(x: Any, y: Any, padding: str = "valid") -> Any:
+    """SSIM map (3x3 box window) with one pooling call over the five stacked moment maps.
 
-    Same maths as :func:`undemon.losses.ssim` (``padding="valid"``): ``μx, μy, E[x²], E[y²], E[xy]``
-    from one ``avg_pool2d`` of a ``5B,C,H,W`` stack, so the 5 separate pooling kernels (and their 5
-    backward kernels) become one of each.
+    Same maths and signature as :func:`undemon.losses.ssim`: ``μx, μy, E[x²], E[y²], E[xy]`` from one
+    ``avg_pool2d`` of a ``5B,C,H,W`` stack, so the 5 separate pooling kernels (and their 5 backward
+    kernels) become one of each, and the products are formed once (``μxμy`` is used twice).
     """
     import torch
     import torch.nn.functional as F
 
     from undemon.losses import SSIM_C1, SSIM_C2
+
+    if padding == "reflect":
+        x, y = F.pad(x, (1, 1, 1, 1), mode="reflect"), F.pad(y, (1, 1, 1, 1), mode="reflect")
+    elif padding != "valid":
+        raise ValueError(f"padding must be 'valid' or 'reflect', got {padding!r}")
 
     b = x.shape[0]
     moments = F.avg_pool2d(torch.cat((x, y, x * x, y * y, x * y)), kernel_size=3, stride=1)
@@ -438,7 +452,7 @@ def prototype_case(
         "reference": t_ref.summary(),
         "fused": t_new.summary(),
         "speedup": t_ref.median / t_new.median,
-        "max_abs_diff": float((ref - new).abs().max()),
+        "max_abs_diff": float((ref - new).detach().abs().max()),
         "max_abs_grad_diff": max(float((a - b).abs().max()) for a, b in zip(g_ref, g_new, strict=True)),
     }
     src = x.clone().requires_grad_()
@@ -453,7 +467,7 @@ def prototype_case(
         "reference": t_ref.summary(),
         "gather": t_new.summary(),
         "speedup": t_ref.median / t_new.median,
-        "max_abs_diff": float((ref - new).abs().max()),
+        "max_abs_diff": float((ref - new).detach().abs().max()),
         "max_abs_grad_diff": max(float((a - b).abs().max()) for a, b in zip(g_ref, g_new, strict=True)),
     }
     return out
@@ -498,6 +512,15 @@ def run(
             width=w,
             batch_size=batch,
             precision="bf16-mixed",
+            **common,
+        )
+        cases[key + "+fused_ssim"] = bc.run_isolated(
+            "bench_train:train_case",
+            model_name="d_dis_p",
+            height=h,
+            width=w,
+            batch_size=batch,
+            fused_ssim_patch=True,
             **common,
         )
         cases[key + "+real_loader"] = bc.run_isolated(

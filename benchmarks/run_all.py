@@ -63,14 +63,14 @@ def headline(results: dict[str, Any]) -> dict[str, Any]:
     loader = results.get("loader", {})
     if loader and train:
         bench_loader.add_step_ratios(loader, bench_loader.step_rates_from(train))
-    default_case = loader.get("cases", {}).get("64x128b8", {})
-    out["loader_over_step_rate"] = default_case.get("loader_over_step_rate")
-    out["loader_over_step_rate_256x512"] = (
-        loader.get("cases", {}).get("256x512b4", {}).get("loader_over_step_rate")
+    cases = loader.get("cases", {})
+    key = loader.get("headline_case", "64x128b8")
+    out["loader_over_step_rate"] = cases.get(key, {}).get("loader_over_step_rate")
+    out["loader_over_step_rate_case"] = key
+    out["loader_over_step_rate_cached_decode"] = cases.get(key + "+cached_decode", {}).get(
+        "epoch2_over_step_rate"
     )
-    out["loader_over_step_rate_cached_decode"] = (
-        loader.get("cases", {}).get("64x128b8+cached_decode", {}).get("epoch2_over_step_rate")
-    )
+    out["loader_over_step_rate_256x512"] = cases.get("256x512b4", {}).get("loader_over_step_rate")
     ev = results.get("eval", {})
     out["eigen_eval_seconds"] = ev.get("eigen_eval_seconds")
     out["eigen_eval_seconds_kitti_scale"] = (
