@@ -240,6 +240,12 @@ def eval_case(
     _, gt_frame_peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
 
+    # Per-image tensors are small (~50k pixels): intra-op threads may cost more than they save.
+    threads_before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    eval_seconds_1thread, _ = evaluate(gts, focal, baseline, preds)
+    torch.set_num_threads(threads_before)
+
     fast_eval_seconds, fast_metrics = fast_evaluate(gts, focal, baseline, preds)
     fast_eval_seconds = min(fast_eval_seconds, fast_evaluate(gts, focal, baseline, preds)[0])
     metric_diff = max(abs(metrics[k] - fast_metrics[k]) for k in metrics)
@@ -273,6 +279,7 @@ def eval_case(
         "eval_seconds": eval_best,
         "gt_seconds_runs": [gt_seconds, gt_seconds_2],
         "eval_seconds_runs": [eval_seconds, eval_seconds_2],
+        "eval_seconds_1thread": eval_seconds_1thread,
         "eigen_eval_seconds": gt_best + eval_best,
         "metrics_of_stand_in_predictions": metrics,
         "gt_frame_tracemalloc_peak_mb": gt_frame_peak / 2**20,
@@ -345,14 +352,17 @@ def print_tables(result: dict[str, Any]) -> None:
     if "error" in c:
         print(f"eval: {c['error']}")
         return
+    p = c["prototype"]
     rows = [
         [
             f"{c['preset']} ({c['frames']} frames, GT {c['gt_shape'][0]}x{c['gt_shape'][1]})",
             c["gt_seconds"],
             c["eval_seconds"],
             c["eigen_eval_seconds"],
-            c["prototype"]["gt_seconds"],
-            c["prototype"]["identical_maps"],
+            p["gt_seconds"],
+            p["eval_seconds"],
+            p["eigen_eval_seconds"],
+            p["identical_maps"],
             c["peak_rss_mb"],
         ],
     ]
@@ -366,30 +376,25 @@ def print_tables(result: dict[str, Any]) -> None:
                 k["eval_seconds_697"],
                 k["eigen_eval_seconds_697"],
                 k["prototype_gt_seconds_697"],
+                k["prototype_eval_seconds_697"],
+                k["prototype_gt_seconds_697"] + k["prototype_eval_seconds_697"],
                 k["prototype_identical_maps"],
                 "-",
             ]
         )
+    header = ["data", "GT s", "eval s", "GT+eval s", "proto GT s", "proto eval s", "proto total s"]
     bc.print_table(
         "Eigen evaluation (GT from Velodyne + metrics; model pass excluded)",
-        [
-            "data",
-            "GT s",
-            "eval s",
-            "GT+eval s",
-            "proto GT s",
-            "proto eval s",
-            "proto GT+eval s",
-            "identical",
-            "peak RSS MB",
-        ],
+        [*header, "identical", "peak RSS MB"],
         rows,
     )
     g = c["gt_cache"]
     print(
         f"GT cache: export {bc.fmt(g['export_seconds'])} s, load {bc.fmt(g['load_seconds'])} s "
         f"({g['bytes'] / 2**20:.1f} MiB); cached GT + eval = {bc.fmt(g['cached_eigen_eval_seconds'])} s; "
-        f"one frame's GT tracemalloc peak {bc.fmt(c['gt_frame_tracemalloc_peak_mb'])} MiB\n"
+        f"eval with 1 thread {bc.fmt(c.get('eval_seconds_1thread'))} s; prototype metric deviation "
+        f"{bc.fmt(p['eval_max_abs_metric_diff'])}; one frame's GT tracemalloc peak "
+        f"{bc.fmt(c['gt_frame_tracemalloc_peak_mb'])} MiB\n"
     )
 
 

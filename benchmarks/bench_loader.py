@@ -115,7 +115,8 @@ def loader_case(
     gc.collect()
     time.sleep(0.5)
     result["peak_rss_mb_main"] = round(bc.peak_rss_mb(), 1)
-    result["peak_rss_mb_worker"] = round(bc.children_peak_rss_mb(), 1)
+    # Without workers there is no worker process (RUSAGE_CHILDREN would report unrelated children).
+    result["peak_rss_mb_worker"] = round(bc.children_peak_rss_mb(), 1) if data_cfg.num_workers else None
     return result
 
 

@@ -482,8 +482,8 @@ def run(
 
     threads = torch.get_num_threads()
     preset = "tiny" if quick else "default"
-    steps = repeats or (2 if quick else 12)
-    warmup = 1 if quick else 3
+    steps = repeats or (2 if quick else 8)
+    warmup = 1 if quick else 2
     batch = 2 if quick else 8
     h, w = DEFAULT_SIZE
     chosen = models or (["d_dis_p"] if quick else list(MODELS))

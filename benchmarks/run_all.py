@@ -104,6 +104,155 @@ def print_summary(results: dict[str, Any]) -> None:
     )
 
 
+def markdown(results: dict[str, Any]) -> str:
+    """The README's results tables (Markdown) from a results file, each row with its command."""
+    m = results.get("machine", {})
+    cmd = results.get("commands", {})
+    lines = [
+        f"Machine: {m.get('cpu')}, {m.get('cores')} cores, torch {m.get('torch')} "
+        f"({m.get('torch_threads')} threads, {m.get('cpu_capability')}), numpy {m.get('numpy')}; "
+        f"load average {m.get('load_average')} at the start, {m.get('load_average_end')} at the end "
+        f"({m.get('time_utc')}).",
+        "",
+        "| figure | value | target | met | command | load after |",
+        "|---|---|---|---|---|---|",
+    ]
+    topic_of = {
+        "dispnet_matmul_fraction": "nets",
+        "step_overhead_d_dis_p": "train",
+        "loader_over_step_rate": "loader",
+        "eigen_eval_seconds": "eval",
+    }
+    for key, t in results.get("targets", {}).items():
+        topic = topic_of[key]
+        met = {True: "yes", False: "**no**", None: "-"}[t["met"]]
+        load = results.get(topic, {}).get("load_average_after")
+        lines.append(
+            f"| `{key}` | {bc.fmt(t['value'])} | {t['target']} | {met} | `{cmd.get(topic, '-')}` | {load} |"
+        )
+    nets = results.get("nets", {})
+    if nets:
+        mm = nets["matmul"]
+        size = "x".join(str(v) for v in nets.get("size", [256, 512]))
+        lines += [
+            "",
+            f"`{cmd.get('nets')}` — fp32 `torch.mm` {bc.fmt(mm.get('fp32_gflops'))} GFLOP/s, "
+            f"bf16 {bc.fmt(mm.get('bf16_gflops'))} GFLOP/s; "
+            f"DispNet {bc.fmt(nets['dispnet_gflops_per_image'])} "
+            f"GFLOPs/image at {size}.",
+            "",
+            f"| net | params | GFLOPs ({size}, b1) |",
+            "|---|---|---|",
+        ]
+        lines += [f"| {n} | {s['params']:,} | {bc.fmt(s['gflops'])} |" for n, s in nets["nets"].items()]
+        lines += [
+            "",
+            "| DispNet variant | batch | latency ms | img/s | GFLOP/s | ÷ fp32 matmul | max abs diff vs fp32 "
+            "| peak RSS MB |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for variant, res in nets["inference"].items():
+            if "error" in res:
+                lines.append(f"| {variant} | error: {res['error'].splitlines()[0][:80]} | | | | | | |")
+                continue
+            for bk, c in res.items():
+                if bk.startswith("b") and isinstance(c, dict):
+                    lines.append(
+                        f"| {variant} | {bk[1:]} | {bc.fmt(c['latency_ms'])} | {bc.fmt(c['images_per_s'])} | "
+                        f"{bc.fmt(c['achieved_gflops'])} | {bc.fmt(c.get('fraction_of_fp32_matmul'))} | "
+                        f"{bc.fmt(c.get('max_abs_diff_vs_fp32'))} | {c['peak_rss_mb']} |"
+                    )
+    train = results.get("train", {})
+    if train:
+        lines += [
+            "",
+            f"`{cmd.get('train')}`",
+            "",
+            "| training case | full step ms | bare f+b ms | Adam ms | full/bare | full/(bare+Adam) "
+            "| samples/s | peak RSS MB |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for key, c in train["cases"].items():
+            if "error" in c:
+                lines.append(f"| {key} | error: {c['error'].splitlines()[0][:80]} | | | | | | |")
+                continue
+            bare, adam = c.get("bare", {}), c.get("adam", {})
+            lines.append(
+                f"| {key} | {bc.fmt(c['full']['median_s'] * 1e3)} | "
+                f"{bc.fmt(bare['median_s'] * 1e3) if bare else '-'} | "
+                f"{bc.fmt(adam['median_s'] * 1e3) if adam else '-'} | {bc.fmt(c.get('overhead'))} | "
+                f"{bc.fmt(c.get('overhead_vs_bare_plus_adam'))} | {bc.fmt(c['samples_per_s'])} | "
+                f"{c['peak_rss_mb_full']} |"
+            )
+        lines += ["", "| prototype | project ms | prototype ms | speed-up | max abs diff (out / grad) |"]
+        lines += ["|---|---|---|---|---|"]
+        for key, p in train.get("prototypes", {}).items():
+            if "error" in p:
+                continue
+            for op, impl in (("ssim", "fused"), ("warp_horizontal", "gather")):
+                q = p[op]
+                lines.append(
+                    f"| {op} → {impl} ({key}, fwd+bwd) | {bc.fmt(q['reference']['median_s'] * 1e3)} | "
+                    f"{bc.fmt(q[impl]['median_s'] * 1e3)} | {bc.fmt(q['speedup'])} | "
+                    f"{bc.fmt(q['max_abs_diff'])} / {bc.fmt(q['max_abs_grad_diff'])} |"
+                )
+    loader = results.get("loader", {})
+    if loader:
+        lines += [
+            "",
+            f"`{cmd.get('loader')}`",
+            "",
+            "| loader case | workers | samples/s | epoch 2 | no aug | aug ms/batch | step samples/s "
+            "| loader/step | RSS main / worker MB |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for key, c in loader["cases"].items():
+            if "error" in c:
+                lines.append(f"| {key} | error | | | | | | | |")
+                continue
+            lines.append(
+                f"| {key} | {c['num_workers']} | {bc.fmt(c['samples_per_s'])} | "
+                f"{bc.fmt(c['epoch2_samples_per_s'])} | "
+                f"{bc.fmt(c['loader_only_samples_per_s'])} | {bc.fmt(c['augment_ms_per_batch'])} | "
+                f"{bc.fmt(c.get('step_samples_per_s'))} | {bc.fmt(c.get('loader_over_step_rate'))} | "
+                f"{c['peak_rss_mb_main']} / {c['peak_rss_mb_worker']} |"
+            )
+    ev = results.get("eval", {}).get("case", {})
+    if ev and "error" not in ev:
+        k, p = ev.get("kitti_scale", {}), ev["prototype"]
+        lines += [
+            "",
+            f"`{cmd.get('eval')}`",
+            "",
+            "| evaluation | GT s | eval s | GT + eval s | prototype GT s | prototype eval s "
+            "| prototype total s |",
+            "|---|---|---|---|---|---|---|",
+            f"| {ev['preset']}: {ev['frames']} frames, GT {ev['gt_shape'][0]}x{ev['gt_shape'][1]}, "
+            f"{ev['points_per_scan']:.0f} points/scan | {bc.fmt(ev['gt_seconds'])} | "
+            f"{bc.fmt(ev['eval_seconds'])} | "
+            f"{bc.fmt(ev['eigen_eval_seconds'])} | {bc.fmt(p['gt_seconds'])} | {bc.fmt(p['eval_seconds'])} | "
+            f"{bc.fmt(p['eigen_eval_seconds'])} |",
+        ]
+        if k:
+            lines.append(
+                f"| KITTI size: {k['frames_measured']} frames scaled to 697, "
+                f"GT {k['gt_shape'][0]}x{k['gt_shape'][1]}, {k['points_per_scan']} points/scan | "
+                f"{bc.fmt(k['gt_seconds_697'])} | {bc.fmt(k['eval_seconds_697'])} | "
+                f"{bc.fmt(k['eigen_eval_seconds_697'])} | {bc.fmt(k['prototype_gt_seconds_697'])} | "
+                f"{bc.fmt(k['prototype_eval_seconds_697'])} | "
+                f"{bc.fmt(k['prototype_gt_seconds_697'] + k['prototype_eval_seconds_697'])} |"
+            )
+        g = ev["gt_cache"]
+        lines += [
+            "",
+            f"GT cache (`export_gt_depths` / `load_gt_depths`): export {bc.fmt(g['export_seconds'])} s, load "
+            f"{bc.fmt(g['load_seconds'])} s, {g['bytes'] / 2**20:.1f} MiB; "
+            f"evaluation peak RSS {ev['peak_rss_mb']} MB, "
+            f"one frame's GT generation {bc.fmt(ev['gt_frame_tracemalloc_peak_mb'])} MiB (tracemalloc).",
+        ]
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny sizes, one repetition (smoke run)")
@@ -117,7 +266,13 @@ def main() -> None:
         default=None,
         help=f"results file (default {bc.DEFAULT_RESULTS.relative_to(bc.REPO_ROOT)}; --quick writes none)",
     )
+    parser.add_argument(
+        "--markdown", action="store_true", help="print the README tables of the results file and exit"
+    )
     args = parser.parse_args()
+    if args.markdown:
+        print(markdown(bc.read_json(args.out or bc.DEFAULT_RESULTS)))
+        return
     topics = [t.strip() for t in args.only.split(",") if t.strip()]
     unknown = sorted(set(topics) - set(TOPICS))
     if unknown:
