@@ -25,7 +25,6 @@ from __future__ import annotations
 import logging
 import os
 import random
-import secrets
 from collections.abc import Iterator, Mapping, Sized
 from pathlib import Path
 from typing import Any
@@ -39,6 +38,8 @@ from lightning.fabric.utilities.types import _PATH
 from lightning.pytorch.callbacks import Callback
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
+from undemon.io import atomic_open, remove_stale_temps
+
 log = logging.getLogger(__name__)
 
 __all__ = [
@@ -49,46 +50,20 @@ __all__ = [
     "atomic_torch_save",
 ]
 
-#: Temporary files of :func:`atomic_torch_save` are ``.<target name>.<random>`` + this suffix.
-_TMP_SUFFIX = ".undemon-partial"
-
 
 # -------------------------------------------------------------------------------- atomic checkpoints
-def _fsync_dir(directory: Path) -> None:
-    """Make a rename inside ``directory`` durable (the directory entry is data of its own)."""
-    fd = os.open(directory, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def atomic_torch_save(obj: Any, path: str | os.PathLike[str]) -> None:
-    """``torch.save`` that never leaves a partial file at ``path``.
+    """``torch.save`` that never leaves a partial file at ``path`` (:func:`undemon.io.atomic_open`).
 
-    Writes a temporary file in the same directory (so the rename cannot cross file systems), fsyncs it,
-    ``os.replace``-s it over ``path`` and fsyncs the directory. If the write fails the temporary file is
-    removed and ``path`` keeps its previous content. A killed process (SIGKILL runs no cleanup) can leave
-    a temporary behind: every save removes those of its directory, which assumes one writer per
-    directory (Lightning saves on global rank 0 only, one file after the other).
+    A killed process (SIGKILL runs no cleanup) can leave a temporary file behind: every save removes
+    those of its directory first, which assumes one writer per directory (Lightning saves on global
+    rank 0 only, one file after the other).
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    for stale in target.parent.glob(f".*{_TMP_SUFFIX}"):
-        stale.unlink(missing_ok=True)
-    tmp = target.parent / f".{target.name}.{secrets.token_hex(8)}{_TMP_SUFFIX}"
-    # os.open with 0o666 so the umask applies, as for a plain open() (mkstemp would make it 0600).
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(obj, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _fsync_dir(target.parent)
+    remove_stale_temps(target.parent)
+    with atomic_open(target) as fh:
+        torch.save(obj, fh)
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
