@@ -13,6 +13,10 @@ from pathlib import Path
 
 # paths.root_dir defaults to this folder (conf/paths/default.yaml), wherever the command runs from.
 os.environ.setdefault("UNDEMON_ROOT", str(Path(__file__).resolve().parent))
+# OpenMP threads that busy-wait between parallel regions burn the cores other processes (data workers,
+# other jobs) need: on a shared 2-core machine a training step measured 7x more CPU time and ~10x more
+# wall time with the default (active) policy. Must be set before torch is imported.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import hydra
 from hydra.core.hydra_config import HydraConfig

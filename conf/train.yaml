@@ -39,3 +39,5 @@ test: true
 test_ckpt: best
 # Add the "train set mean" baseline row (per-pixel mean of the training ground truth) to the table.
 baseline: true
+# torch.set_num_threads for training (null = one per core).
+num_threads: null

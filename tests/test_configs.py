@@ -142,6 +142,7 @@ def test_typos_fail_at_composition(compose_train, override: str) -> None:
         (["model.init_disp=0.5"], "model.init_disp"),
         (["model.optim.milestones=[0.8,0.6]"], "model.optim.milestones"),
         (["test_ckpt=first"], "test_ckpt"),
+        (["num_threads=0"], "num_threads"),
         (["trainer.max_steps=-1"], "trainer.max_steps"),
     ],
 )

@@ -22,7 +22,7 @@ data:
   height: 64
   width: 128
   batch_size: 8
-  num_workers: 2
+  num_workers: 1
 
 model:
   init_disp: 0.03

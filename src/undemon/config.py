@@ -238,6 +238,8 @@ class TrainConfig:
     test_ckpt: str = "best"
     #: Add the "train set mean" baseline row (per-pixel mean of the training ground truth).
     baseline: bool = True
+    #: ``torch.set_num_threads`` for the training process (``null`` = PyTorch's default, one per core).
+    num_threads: int | None = None
     model: ModelConfig = MISSING
     data: DataConfig = MISSING
     trainer: TrainerConfig = MISSING
@@ -346,6 +348,8 @@ def validate_train_config(cfg: DictConfig) -> None:
         raise ConfigError("trainer.max_steps", "set trainer.max_steps (or trainer.max_epochs)")
     if trainer.max_steps == 0:
         raise ConfigError("trainer.max_steps", "must be > 0 (or -1 with trainer.max_epochs)")
+    if cfg.num_threads is not None and cfg.num_threads < 1:
+        raise ConfigError("num_threads", f"must be >= 1 or null, got {cfg.num_threads}")
     if cfg.test_ckpt not in ("best", "last"):
         raise ConfigError("test_ckpt", f"'best' or 'last' expected, got {cfg.test_ckpt!r}")
 

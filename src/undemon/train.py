@@ -332,6 +332,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     validate_train_config(cfg)
     out_dir = Path(cfg.paths.output_dir)
     resume_ckpt = _resume_checkpoint(cfg, out_dir)
+    if cfg.num_threads is not None:
+        torch.set_num_threads(int(cfg.num_threads))
     seed_everything(int(cfg.seed), workers=True)
 
     datamodule, model, trainer = build(cfg)
