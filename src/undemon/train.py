@@ -22,7 +22,6 @@ import json
 import logging
 import math
 import os
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -39,6 +38,7 @@ from undemon.config import ModelConfig, to_dataclass, validate_train_config
 from undemon.data.datamodule import DataConfig, KittiDataModule
 from undemon.errors import ConfigError
 from undemon.eval.depth import METRIC_NAMES, DepthMetrics, resize_mean_depth, train_set_mean_depth
+from undemon.io import atomic_write_text
 from undemon.model import UnDEMoN
 from undemon.resilience import AtomicCheckpointIO, RNGStateCallback
 
@@ -107,6 +107,13 @@ def resume_argv(argv: Sequence[str]) -> list[str]:
 
 def _resume_checkpoint(cfg: DictConfig, out_dir: Path) -> str | None:
     if cfg.resume in (None, ""):
+        # A job that SLURM requeued (submitit's max_num_timeout, a preemption) runs again with the same
+        # config and run directory: it continues from its own last.ckpt instead of starting over. A new
+        # run's directory is fresh, so it has none.
+        own = out_dir / CHECKPOINT_DIR / LAST_CKPT
+        if own.is_file():
+            log.info("the run directory already has %s: continuing from it (requeued job)", own)
+            return str(own)
         return None
     run_dir = Path(cfg.resume)
     ckpt = run_dir / CHECKPOINT_DIR / LAST_CKPT
@@ -249,19 +256,8 @@ def compute_baseline(
 
 # ----------------------------------------------------------------------------------------- outputs
 def write_json_atomic(path: Path, payload: Mapping[str, Any]) -> None:
-    """Write JSON to a temporary file in the same directory, fsync, then rename over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(payload, fh, indent=2, sort_keys=False)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write ``payload`` as JSON atomically (:func:`undemon.io.atomic_write_text`)."""
+    atomic_write_text(path, json.dumps(payload, indent=2, sort_keys=False) + "\n")
 
 
 def _stage_metrics(callback_metrics: Mapping[str, Any], stage: str) -> dict[str, float]:
@@ -316,6 +312,16 @@ def _tensorboard_dir(trainer: Trainer) -> str | None:
     return None
 
 
+def _trained_steps(trainer: Trainer, last: Path) -> int:
+    """Optimizer steps of the fit. Under ddp_spawn the ranks trained in spawned processes and this
+    process's loops never ran (Lightning hands back the weights, the metrics and the best path, not the
+    step counter), so the count comes from the last checkpoint the ranks wrote."""
+    if trainer.global_step == 0 and last.is_file():
+        # mmap: only the small entries are read, not the tensors.
+        return int(torch.load(last, map_location="cpu", weights_only=True, mmap=True)["global_step"])
+    return int(trainer.global_step)
+
+
 def _checkpoint_callback(trainer: Trainer) -> ModelCheckpoint | None:
     return trainer.checkpoint_callback if isinstance(trainer.checkpoint_callback, ModelCheckpoint) else None
 
@@ -357,7 +363,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         "model": cfg.model.name,
         "nets": list(cfg.model.nets),
         "seed": int(cfg.seed),
-        "steps": int(trainer.global_step),
+        "steps": _trained_steps(trainer, last),
         "seconds": None,
         "data_seconds": round(data_seconds, 2),
         "fit_seconds": round(fit_seconds, 2),
