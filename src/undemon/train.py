@@ -274,7 +274,7 @@ def format_table(rows: Mapping[str, Mapping[str, float]]) -> Any:
     from rich.table import Table
 
     table = Table(title="Depth evaluation (test split)")
-    table.add_column("")
+    table.add_column("", no_wrap=True)
     for name in METRIC_NAMES:
         table.add_column(METRIC_LABELS[name], justify="right")
     for label, values in rows.items():
@@ -285,7 +285,8 @@ def format_table(rows: Mapping[str, Mapping[str, float]]) -> Any:
 def _report(result: Mapping[str, Any], tb_dir: str | None) -> None:
     from rich.console import Console
 
-    console = Console()
+    # Not a terminal (a log file, CI): rich would fall back to 80 columns and wrap the row labels.
+    console = Console() if Console().is_terminal else Console(width=160)
     rows = {}
     if result.get("test"):
         rows[f"UnDEMoN ({result['model']})"] = result["test"]
