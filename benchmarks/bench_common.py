@@ -33,6 +33,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+# The same OpenMP policy as train.py (before torch is imported, which every script does lazily after
+# this module): busy-waiting OpenMP threads steal the cores that data workers and other processes need.
+# Export OMP_WAIT_POLICY=ACTIVE to measure the other policy.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 BENCH_DIR = Path(__file__).resolve().parent
 REPO_ROOT = BENCH_DIR.parent
 DEFAULT_RESULTS = BENCH_DIR / "results.json"
@@ -205,6 +210,7 @@ def machine_info() -> dict[str, Any]:
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "python": platform.python_version(),
         "load_average": load_average(),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
         "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
         "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

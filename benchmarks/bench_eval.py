@@ -207,14 +207,18 @@ def write_kitti_scale_tree(root: Path, frames: int, points: int) -> tuple[Path, 
 
 # ------------------------------------------------------------------------------------------ case
 def eval_case(
-    preset: str = "bench_eigen", limit: int | None = None, kitti_frames: int = 40, threads: int | None = None
+    preset: str = "bench_eigen",
+    limit: int | None = None,
+    kitti_frames: int = 12,
+    threads: int | None = None,
+    passes: int = 2,
 ) -> dict[str, Any]:
     """GT generation + evaluation of the preset's test split (a spawned child runs this)."""
     import numpy as np
     import torch
 
     from undemon.data.kitti import load_raw_calib
-    from undemon.eval.depth import export_gt_depths, load_gt_depths
+    from undemon.eval.depth import load_gt_depths, save_gt_depths
 
     if threads:
         torch.set_num_threads(threads)
@@ -228,12 +232,15 @@ def eval_case(
     baseline = [float(calibs[s.calib_dir].baseline) for s in sources]
     preds = _predictions(*PRED_SIZE)
 
-    gt_seconds, gts = generate_gt(sources)
-    eval_seconds, metrics = evaluate(gts, focal, baseline, preds)
-    # Repeat once: the first pass also pays for page-cache misses and lazy imports.
-    gt_seconds_2, _ = generate_gt(sources)
-    eval_seconds_2, _ = evaluate(gts, focal, baseline, preds)
-    gt_best, eval_best = min(gt_seconds, gt_seconds_2), min(eval_seconds, eval_seconds_2)
+    # Warm the page cache and lazy imports on a few frames, so the timed pass measures the steady state.
+    generate_gt(sources[:8])
+    gt_runs, eval_runs = [], []
+    for _ in range(passes):
+        gt_seconds, gts = generate_gt(sources)
+        eval_seconds, metrics = evaluate(gts, focal, baseline, preds)
+        gt_runs.append(gt_seconds)
+        eval_runs.append(eval_seconds)
+    gt_best, eval_best = min(gt_runs), min(eval_runs)
 
     tracemalloc.start()
     generate_gt(sources[:1])
@@ -247,7 +254,6 @@ def eval_case(
     torch.set_num_threads(threads_before)
 
     fast_eval_seconds, fast_metrics = fast_evaluate(gts, focal, baseline, preds)
-    fast_eval_seconds = min(fast_eval_seconds, fast_evaluate(gts, focal, baseline, preds)[0])
     metric_diff = max(abs(metrics[k] - fast_metrics[k]) for k in metrics)
 
     fast = FastDepthMaps()
@@ -258,9 +264,10 @@ def eval_case(
 
     with tempfile.TemporaryDirectory(prefix="undemon-bench-gt-") as tmp:
         path = Path(tmp) / "gt_depths.npz"
+        # export_gt_depths = the generation timed above + this save.
         t0 = time.perf_counter()
-        export_gt_depths(sources, path)
-        export_seconds = time.perf_counter() - t0
+        save_gt_depths(path, gts)
+        export_seconds = gt_best + time.perf_counter() - t0
         t0 = time.perf_counter()
         cached = load_gt_depths(path)
         load_seconds = time.perf_counter() - t0
@@ -277,8 +284,8 @@ def eval_case(
         "world_seconds": world_seconds,
         "gt_seconds": gt_best,
         "eval_seconds": eval_best,
-        "gt_seconds_runs": [gt_seconds, gt_seconds_2],
-        "eval_seconds_runs": [eval_seconds, eval_seconds_2],
+        "gt_seconds_runs": gt_runs,
+        "eval_seconds_runs": eval_runs,
         "eval_seconds_1thread": eval_seconds_1thread,
         "eigen_eval_seconds": gt_best + eval_best,
         "metrics_of_stand_in_predictions": metrics,
@@ -336,14 +343,15 @@ def _kitti_scale(frames: int, focal: float, baseline: float, fast: FastDepthMaps
 
 
 def run(quick: bool = False, repeats: int | None = None) -> dict[str, Any]:
-    """The topic's figures (``repeats`` is unused: the case runs its two passes)."""
+    """The topic's figures; ``repeats`` = timed passes over the split (default 2, best is reported)."""
     import torch
 
-    del repeats
     if quick:
-        case = bc.run_isolated("bench_eval:eval_case", inline=True, preset="tiny", kitti_frames=2)
+        case = bc.run_isolated("bench_eval:eval_case", inline=True, preset="tiny", kitti_frames=2, passes=1)
     else:
-        case = bc.run_isolated("bench_eval:eval_case", preset="bench_eigen", threads=torch.get_num_threads())
+        case = bc.run_isolated(
+            "bench_eval:eval_case", preset="bench_eigen", threads=torch.get_num_threads(), passes=repeats or 2
+        )
     return {"case": case, "eigen_eval_seconds": case.get("eigen_eval_seconds")}
 
 

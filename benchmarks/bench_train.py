@@ -474,10 +474,24 @@ def prototype_case(
 
 
 # -------------------------------------------------------------------------------------------- run
+#: Switches measured on the full model at the default size: case suffix -> train_case keyword arguments.
+VARIANTS: dict[str, dict[str, Any]] = {
+    "fused_ssim": {"fused_ssim_patch": True},
+    "bf16-mixed": {"precision": "bf16-mixed"},
+    "channels_last": {"channels_last": True},
+    "real_loader": {"loader": "real"},
+}
+
+
 def run(
-    quick: bool = False, repeats: int | None = None, models: list[str] | None = None, paper_size: bool = True
+    quick: bool = False,
+    repeats: int | None = None,
+    models: list[str] | None = None,
+    paper_size: bool = True,
+    variants: list[str] | None = None,
 ) -> dict[str, Any]:
-    """All cases of this topic; returns the ``train`` results section."""
+    """All cases of this topic (``variants``: a subset of :data:`VARIANTS`); returns the ``train``
+    results section."""
     import torch
 
     threads = torch.get_num_threads()
@@ -486,65 +500,32 @@ def run(
     warmup = 1 if quick else 2
     batch = 2 if quick else 8
     h, w = DEFAULT_SIZE
-    chosen = models or (["d_dis_p"] if quick else list(MODELS))
+    # d_dis_p first: the headline case is measured even if a later case fails or time runs out.
+    chosen = models or (["d_dis_p"] if quick else ["d_dis_p", "d", "d_dis"])
     cases: dict[str, Any] = {}
     common = {"steps": steps, "warmup": warmup, "preset": preset, "threads": threads, "inline": quick}
+    size = {"height": h, "width": w, "batch_size": batch}
     for name in chosen:
         cases[f"{name}@{h}x{w}b{batch}"] = bc.run_isolated(
-            "bench_train:train_case", model_name=name, height=h, width=w, batch_size=batch, **common
+            "bench_train:train_case", model_name=name, **size, **common
         )
-    if not quick:
-        # The model-level switches the issue asks about, on the full model at the default size.
-        key = f"d_dis_p@{h}x{w}b{batch}"
-        cases[key + "+channels_last"] = bc.run_isolated(
+    for variant in [] if quick else (variants if variants is not None else list(VARIANTS)):
+        cases[f"d_dis_p@{h}x{w}b{batch}+{variant}"] = bc.run_isolated(
+            "bench_train:train_case", model_name="d_dis_p", **size, **VARIANTS[variant], **common
+        )
+    if paper_size and not quick:
+        ph, pw = PAPER_SIZE
+        cases[f"d_dis_p@{ph}x{pw}b4"] = bc.run_isolated(
             "bench_train:train_case",
             model_name="d_dis_p",
-            height=h,
-            width=w,
-            batch_size=batch,
-            channels_last=True,
-            **common,
+            height=ph,
+            width=pw,
+            batch_size=4,
+            steps=max(3, steps // 3),
+            warmup=2,
+            preset=preset,
+            threads=threads,
         )
-        cases[key + "+bf16-mixed"] = bc.run_isolated(
-            "bench_train:train_case",
-            model_name="d_dis_p",
-            height=h,
-            width=w,
-            batch_size=batch,
-            precision="bf16-mixed",
-            **common,
-        )
-        cases[key + "+fused_ssim"] = bc.run_isolated(
-            "bench_train:train_case",
-            model_name="d_dis_p",
-            height=h,
-            width=w,
-            batch_size=batch,
-            fused_ssim_patch=True,
-            **common,
-        )
-        cases[key + "+real_loader"] = bc.run_isolated(
-            "bench_train:train_case",
-            model_name="d_dis_p",
-            height=h,
-            width=w,
-            batch_size=batch,
-            loader="real",
-            **common,
-        )
-        if paper_size:
-            ph, pw = PAPER_SIZE
-            cases[f"d_dis_p@{ph}x{pw}b4"] = bc.run_isolated(
-                "bench_train:train_case",
-                model_name="d_dis_p",
-                height=ph,
-                width=pw,
-                batch_size=4,
-                steps=max(3, steps // 3),
-                warmup=2,
-                preset=preset,
-                threads=threads,
-            )
     prototypes = {
         f"{h}x{w}b{batch}": bc.run_isolated(
             "bench_train:prototype_case",

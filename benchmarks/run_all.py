@@ -267,6 +267,17 @@ def main() -> None:
         help=f"results file (default {bc.DEFAULT_RESULTS.relative_to(bc.REPO_ROOT)}; --quick writes none)",
     )
     parser.add_argument(
+        "--nets-variants",
+        default=None,
+        help=f"DispNet variants of the nets topic (default all: {','.join(bench_nets.VARIANTS)})",
+    )
+    parser.add_argument(
+        "--train-variants",
+        default=None,
+        help=f"d_dis_p switches of the train topic (default all: {','.join(bench_train.VARIANTS)})",
+    )
+    parser.add_argument("--no-paper-size", action="store_true", help="skip the 256x512 training case")
+    parser.add_argument(
         "--markdown", action="store_true", help="print the README tables of the results file and exit"
     )
     args = parser.parse_args()
@@ -290,7 +301,14 @@ def main() -> None:
             continue
         started = time.perf_counter()
         print(f"== {topic} ==", flush=True)
-        section = modules[topic].run(quick=args.quick, repeats=args.repeats)
+        kwargs: dict[str, Any] = {"quick": args.quick, "repeats": args.repeats}
+        if topic == "nets" and args.nets_variants:
+            kwargs["variants"] = args.nets_variants.split(",")
+        if topic == "train":
+            kwargs["paper_size"] = not args.no_paper_size
+            if args.train_variants is not None:
+                kwargs["variants"] = [v for v in args.train_variants.split(",") if v]
+        section = modules[topic].run(**kwargs)
         section["seconds"] = time.perf_counter() - started
         section["load_average_after"] = bc.load_average()
         section["measured_at_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
