@@ -33,6 +33,8 @@ def bench(monkeypatch: pytest.MonkeyPatch, tiny_dataset: Path):
     return bench_common
 
 
+# Every topic end to end takes minutes on 2 cores: kept out of the default suite, run by `pytest -m slow`.
+@pytest.mark.slow
 def test_run_all_quick_writes_every_headline_key(
     bench, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
