@@ -66,9 +66,9 @@ def to_model_resolution(disp_fraction: np.ndarray, size: tuple[int, int] = MODEL
     return F.interpolate(maps, size=size, mode="bilinear", align_corners=False)[0, 0]
 
 
-def dense_gt_disparities(raw: Path) -> Tensor:
+def dense_gt_disparities(raw: Path, size: tuple[int, int] = MODEL_SIZE) -> Tensor:
     """``[N, h, w]`` disparity (fraction of width) from each test frame's dense GT depth: d = f·B/(z·W);
-    the sky (no depth, at infinity) gets disparity 0."""
+    the sky (no depth, at infinity) gets disparity 0; resized to ``size``."""
     out = []
     for entry in parse_split_file(raw / "splits" / "test_files.txt"):
         calib = load_raw_calib(raw / entry.folder.split("/")[0])
@@ -78,7 +78,7 @@ def dense_gt_disparities(raw: Path) -> Tensor:
         disp = (
             np.where(depth > 0, calib.focal * calib.baseline / np.maximum(depth, 1e-6), 0.0) / depth.shape[1]
         )
-        out.append(to_model_resolution(disp.astype(np.float32)))
+        out.append(to_model_resolution(disp.astype(np.float32), size))
     return torch.stack(out)
 
 
@@ -111,6 +111,33 @@ def test_gt_disparity_through_the_eigen_evaluation(tiny_dataset: Path, tmp_path:
         rows = list(csv.DictReader(handle))
     assert [int(r["frame"]) for r in rows] == [e.frame for e in parse_split_file(split)]
     assert "UnDEMoN 2.0" in (out / "metrics.md").read_text()
+
+
+@pytest.fixture(scope="module")
+def tiny_hd_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from undemon.data.synthetic import generate
+
+    return generate(tmp_path_factory.mktemp("synthetic") / "tiny_hd", preset="tiny_hd", seed=0)
+
+
+def test_gt_disparity_at_native_size_meets_the_camera_depth_target(tiny_hd_dataset: Path, tmp_path: Path) -> None:
+    """The issue's oracle check: GT disparity at the native 256x832 through the Eigen protocol."""
+    raw = tiny_hd_dataset / "raw"
+    split = raw / "splits" / "test_files.txt"
+    native = (256, 832)
+    disparities = dense_gt_disparities(raw, native)
+    results = {}
+    for gt in ("dense", "camera_z", "lidar_x"):
+        settings = EvalSettings(gt=gt, gt_cache_dir=str(tmp_path / "cache"))
+        report = evaluate(DisparityOracle(disparities), raw, split, settings, tmp_path / gt, size=native)
+        results[gt] = report["metrics"]["abs_rel"]
+    # The disparity is the dense GT itself: only the uint16 depth quantisation remains.
+    assert results["dense"] < 1e-3
+    # What remains for the LiDAR scan in camera depth: points up to half a pixel off the pixel centre they
+    # are rounded to, and points the LiDAR sees behind an occluder's edge (0.27 m of parallax).
+    assert results["camera_z"] < 0.01
+    # The protocol's LiDAR-x depth is measured from 0.27 m behind the cameras: several % further.
+    assert results["lidar_x"] > 0.02
 
 
 def test_gt_disparity_through_the_stereo_evaluation(tiny_dataset: Path, tmp_path: Path) -> None:
