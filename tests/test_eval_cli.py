@@ -120,7 +120,9 @@ def tiny_hd_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return generate(tmp_path_factory.mktemp("synthetic") / "tiny_hd", preset="tiny_hd", seed=0)
 
 
-def test_gt_disparity_at_native_size_meets_the_camera_depth_target(tiny_hd_dataset: Path, tmp_path: Path) -> None:
+def test_gt_disparity_at_native_size_meets_the_camera_depth_target(
+    tiny_hd_dataset: Path, tmp_path: Path
+) -> None:
     """The issue's oracle check: GT disparity at the native 256x832 through the Eigen protocol."""
     raw = tiny_hd_dataset / "raw"
     split = raw / "splits" / "test_files.txt"
