@@ -284,3 +284,68 @@ def test_checkpoint_loads_with_weights_only(tmp_path: Path) -> None:
     for (k, a), (_, b) in zip(model.state_dict().items(), restored.state_dict().items(), strict=True):
         assert torch.equal(a, b), k
     assert math.isclose(restored.camera.baseline, model.camera.baseline)
+
+
+def _loss_and_grads(model: UnDEMoN, batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    total, _ = model.compute_losses(batch)
+    total.backward()
+    grads = {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}
+    model.zero_grad()
+    return total.detach(), grads
+
+
+def _same_weights(reference: UnDEMoN, other: UnDEMoN) -> None:
+    other.load_state_dict(reference.state_dict())
+
+
+@pytest.mark.parametrize("speed", [{"channels_last": True}], ids=["channels_last"])
+def test_speed_options_keep_loss_and_gradients(speed: dict) -> None:
+    from undemon.config import SpeedConfig
+
+    torch.manual_seed(0)
+    reference = make_model()
+    fast = make_model(speed=SpeedConfig(**speed))
+    _same_weights(reference, fast)
+    batch = make_batch()
+    loss_ref, grads_ref = _loss_and_grads(reference, batch)
+    loss_fast, grads_fast = _loss_and_grads(fast, batch)
+    torch.testing.assert_close(loss_fast, loss_ref, rtol=1e-5, atol=1e-6)
+    assert grads_fast.keys() == grads_ref.keys()
+    for name, grad in grads_ref.items():
+        torch.testing.assert_close(grads_fast[name], grad, rtol=1e-3, atol=1e-6, msg=name)
+    # The layout change is real (and survives a checkpoint round trip through the same state dict).
+    conv = next(m for m in fast.dispnet.modules() if isinstance(m, torch.nn.Conv2d))
+    assert conv.weight.is_contiguous(memory_format=torch.channels_last)
+
+
+def test_fused_adam_takes_the_same_step() -> None:
+    torch.manual_seed(0)
+    models = [make_model(optim=OptimConfig(lr=1e-3, total_steps=10, fused=f)) for f in (None, True)]
+    _same_weights(models[0], models[1])
+    batch = make_batch()
+    for model in models:
+        optimizer = model.configure_optimizers()["optimizer"]
+        total, _ = model.compute_losses(batch)
+        total.backward()
+        optimizer.step()
+    assert models[1].configure_optimizers()["optimizer"].defaults["fused"] is True
+    for (name, a), (_, b) in zip(models[0].named_parameters(), models[1].named_parameters(), strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-7, msg=name)
+
+
+@pytest.mark.slow
+def test_compiled_losses_match_eager() -> None:
+    """``speed.compile_losses`` (torch.compile with dynamic shapes) gives the eager loss and gradients."""
+    from undemon.config import SpeedConfig
+
+    torch.manual_seed(0)
+    reference = make_model()
+    compiled = make_model(speed=SpeedConfig(compile_losses=True))
+    _same_weights(reference, compiled)
+    for seed, b in ((0, 2), (1, 3)):  # a second batch size reuses the dynamic graph
+        batch = make_batch(b=b, seed=seed)
+        loss_ref, grads_ref = _loss_and_grads(reference, batch)
+        loss_c, grads_c = _loss_and_grads(compiled, batch)
+        torch.testing.assert_close(loss_c, loss_ref, rtol=1e-5, atol=1e-6)
+        for name, grad in grads_ref.items():
+            torch.testing.assert_close(grads_c[name], grad, rtol=1e-3, atol=1e-6, msg=name)

@@ -23,8 +23,14 @@ optim:
   milestones: [0.6, 0.8]   # lr halved at 3/5 and again at 4/5 of the total steps
   gamma: 0.5
   lr_mult: {dispnet: 1.0, disnet: 1.0, posenet: 1.0}
+  fused: null             # Adam(fused=...): one kernel per update; null = PyTorch default
 metrics:
   crop: garg
   min_depth: 0.001
   max_depth: 80.0
   median_scaling: false
+speed:                     # same maths, faster (benchmarks/README.md): NHWC nets, torch.compile
+  channels_last: false
+  compile_nets: false
+  compile_losses: false
+  compile_mode: null

@@ -95,6 +95,9 @@ class OptimConfig:
     #: ``max_steps``, Lightning's ``estimated_stepping_batches``.
     total_steps: int | None = None
     lr_mult: LrMultConfig = field(default_factory=LrMultConfig)
+    #: ``torch.optim.Adam(fused=...)``: one kernel for the whole update (CPU and CUDA); ``None`` = PyTorch's
+    #: default (the multi-tensor ``foreach`` path on CUDA, per-parameter loops on CPU).
+    fused: bool | None = None
 
 
 @dataclass
@@ -105,6 +108,25 @@ class MetricsConfig:
     min_depth: float = 1e-3
     max_depth: float = 80.0
     median_scaling: bool = False
+
+
+@dataclass
+class SpeedConfig:
+    """Speed options that leave the training maths unchanged (measured in benchmarks/README.md).
+
+    ``channels_last``: the nets' weights (and hence their activations) in NHWC, the layout oneDNN and
+    cuDNN convolutions prefer, especially in bf16. ``compile_nets`` / ``compile_losses``:
+    ``torch.compile`` of each net (in place, so checkpoints keep their keys) and of the loss functions
+    (fuses the chains of elementwise SSIM/Charbonnier/warp operations into a few kernels; shapes are
+    compiled dynamically, so the four scales share one graph per function). Compilation costs tens of
+    seconds to minutes before the first step (cached on disk for later runs), so it pays off for long
+    runs only. ``compile_mode``: ``torch.compile``'s ``mode`` (``None`` = default).
+    """
+
+    channels_last: bool = False
+    compile_nets: bool = False
+    compile_losses: bool = False
+    compile_mode: str | None = None
 
 
 @dataclass
@@ -123,6 +145,7 @@ class ModelConfig:
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    speed: SpeedConfig = field(default_factory=SpeedConfig)
 
 
 @dataclass
@@ -296,6 +319,11 @@ def validate_model_config(
             "data.num_frames",
             f"PoseNet (model.nets contains 'posenet') needs snippets of >= 2 frames, got {num_frames}; "
             "use model=d or model=d_dis, or set data.num_frames=3",
+        )
+    compile_modes = (None, "default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
+    if model.speed.compile_mode not in compile_modes:
+        raise ConfigError(
+            f"{prefix}.speed.compile_mode", f"must be one of {compile_modes}, got {model.speed.compile_mode!r}"
         )
     loss = model.loss
     if not 1 <= loss.num_scales <= 4:

@@ -48,6 +48,7 @@ from undemon.config import (
     NETS,
     CameraInfo,
     ModelConfig,
+    SpeedConfig,
     dataclass_to_dict,
     to_dataclass,
     validate_model_config,
@@ -99,6 +100,23 @@ def schedule_milestones(total_steps: int, fractions: list[float]) -> list[int]:
     return [round(f * total_steps) for f in fractions]
 
 
+class _LossFunctions:
+    """The loss functions the training step calls, ``torch.compile``-d when ``speed.compile_losses``."""
+
+    def __init__(self, speed: SpeedConfig) -> None:
+        fns = {
+            "appearance": appearance_loss,
+            "smoothness": smoothness_loss,
+            "lr_consistency": lr_consistency_loss,
+            "warp": warp_horizontal,
+        }
+        for name, fn in fns.items():
+            if speed.compile_losses:
+                # Dynamic shapes: one graph serves every scale and batch size instead of a recompile each.
+                fn = torch.compile(fn, dynamic=True, mode=speed.compile_mode)
+            setattr(self, name, fn)
+
+
 class UnDEMoN(LightningModule):
     """DispNet (+ DISNet) (+ PoseNet) with the UnDEMoN 2.0 losses; see the module docstring.
 
@@ -145,6 +163,14 @@ class UnDEMoN(LightningModule):
             self.disnet = DISNet()
         if "posenet" in cfg.nets:
             self.posenet = PoseNet(num_frames, height, width, pose_scale=cfg.pose_scale)
+        self._losses = _LossFunctions(cfg.speed)
+        speed = cfg.speed
+        if speed.channels_last:
+            for net in self.nets().values():
+                net.to(memory_format=torch.channels_last)
+        if speed.compile_nets:
+            for net in self.nets().values():
+                net.compile(mode=speed.compile_mode)
         m = cfg.metrics
         metric_args = {
             "crop": m.crop,
@@ -176,7 +202,7 @@ class UnDEMoN(LightningModule):
     # ----------------------------------------------------------------------------------- losses
     def _appearance(self, target: Tensor, estimate: Tensor, mask: Tensor | None = None) -> Tensor:
         lc = self.cfg.loss
-        return appearance_loss(
+        return self._losses.appearance(
             target, estimate, alpha=lc.alpha, charb_alpha=lc.charb_alpha, charb_eps=lc.charb_eps, mask=mask
         )
 
@@ -191,7 +217,9 @@ class UnDEMoN(LightningModule):
         num_scales = lc.num_scales
         left, right = batch["left"], batch["right"]
         b = left.shape[0]
-        disps = self.dispnet(left)[:num_scales]
+        # Net outputs in the images' dtype: under bf16 autocast they come out in bfloat16, whose 8-bit
+        # mantissa would ruin the losses (SSIM's E[x²] - μ² cancels to noise next to C1 = 1e-4).
+        disps = [d.to(left.dtype) for d in self.dispnet(left)[:num_scales]]
         # Targets of both views stacked along the batch: rows [0, B) are left, [B, 2B) are right.
         targets = image_pyramid(torch.cat((left, right)), num_scales)
         zero = left.new_zeros(())
@@ -202,14 +230,14 @@ class UnDEMoN(LightningModule):
             target = targets[s]
             source = torch.cat((target[b:], target[:b]))  # right for the left view, left for the right
             # I'_l = warp(I_r, -d_l), I'_r = warp(I_l, +d_r) in one call.
-            estimate = warp_horizontal(source, torch.cat((-d_l, d_r)))
+            estimate = self._losses.warp(source, torch.cat((-d_l, d_r)))
             ap_s = self._appearance(target, estimate)
             ap1 = ap1 + 2.0 * ap_s
             if s == 0:
                 bis_finest, recon_bis = estimate, ap_s
-            smooth = smoothness_loss(torch.cat((d_l, d_r)), target, lc.charb_alpha, lc.charb_eps)
+            smooth = self._losses.smoothness(torch.cat((d_l, d_r)), target, lc.charb_alpha, lc.charb_eps)
             ds = ds + smoothness_weight(s, lc.lambda_ds) * 2.0 * smooth
-            lr = lr + lr_consistency_loss(d_l, d_r)
+            lr = lr + self._losses.lr_consistency(d_l, d_r)
         total = lc.lambda_ap1 * ap1 + ds + lc.lambda_lr * lr
         logs: dict[str, Tensor] = {
             "L1ap": (lc.lambda_ap1 * ap1).detach(),
@@ -222,7 +250,7 @@ class UnDEMoN(LightningModule):
             d0 = disps[0]
             # I''_l from (I_r, d_l) and I''_r from (I_l, d_r), stacked like the targets.
             dis_in = torch.cat((torch.cat((right, d0[:, 0:1]), 1), torch.cat((left, d0[:, 1:2]), 1)))
-            dis_out = self.disnet(dis_in)
+            dis_out = [o.to(left.dtype) for o in self.disnet(dis_in)]
             ap2 = zero
             for s in range(num_scales):
                 ap_s = self._appearance(targets[s], dis_out[s])
@@ -254,7 +282,7 @@ class UnDEMoN(LightningModule):
         left, sources = batch["left"], batch["sources"]
         b, n_src = sources.shape[:2]
         snippet = torch.cat((left, sources.flatten(1, 2)), dim=1)  # B,3n,H,W: [target, sources...]
-        poses = self.posenet(snippet)  # B,S,6: T_{t→source_i}
+        poses = self.posenet(snippet).to(left.dtype)  # B,S,6: T_{t→source_i}
         transforms = pose_vec_to_mat(poses.reshape(b * n_src, 6))
         src_pyramid = image_pyramid(sources.flatten(0, 1), num_scales)
         intrinsics = pyramid_intrinsics(batch["K"].to(left.dtype), num_scales)
@@ -444,7 +472,7 @@ class UnDEMoN(LightningModule):
             for name, net in self.nets().items()
         ]
         optimizer = torch.optim.Adam(
-            groups, lr=oc.lr, betas=tuple(oc.betas), eps=oc.eps, weight_decay=oc.weight_decay
+            groups, lr=oc.lr, betas=tuple(oc.betas), eps=oc.eps, weight_decay=oc.weight_decay, fused=oc.fused
         )
         milestones = schedule_milestones(self.total_steps(), list(oc.milestones))
         scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, StepDecay(milestones, oc.gamma))
