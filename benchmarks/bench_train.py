@@ -168,7 +168,7 @@ def make_shadow_adam(model: Any) -> Any:
     for p in params:
         p.grad = torch.randn_like(p) * 1e-3
     cfg = model.cfg.optim
-    return torch.optim.Adam(params, lr=cfg.lr, betas=tuple(cfg.betas), eps=cfg.eps)
+    return torch.optim.Adam(params, lr=cfg.lr, betas=tuple(cfg.betas), eps=cfg.eps, fused=cfg.fused)
 
 
 # ------------------------------------------------------------------------------------ train case
@@ -186,14 +186,17 @@ def train_case(
     threads: int | None = None,
     accelerator: str = "cpu",
     compile_nets: bool = False,
+    compile_losses: bool = False,
+    fused_adam: bool | None = None,
     fused_ssim_patch: bool = False,
 ) -> dict[str, Any]:
     """Full steps (Trainer) interleaved with bare forward+backward steps; one spawned child runs this.
 
     ``loader="cached"`` feeds one decoded batch from memory; ``"real"`` uses the datamodule's real
     DataLoader (workers decode PNGs while the step runs), bare steps are then skipped.
-    ``channels_last``, ``precision`` (a Lightning precision string) and ``compile_nets`` (each net wrapped
-    in ``torch.compile``) are the model-level switches the issue asks about; ``accelerator="gpu"`` runs
+    ``channels_last``, ``compile_nets``, ``compile_losses`` (``model.speed.*``), ``fused_adam``
+    (``model.optim.fused``) and ``precision`` (a Lightning precision string) are the switches the issue
+    asks about, set through the model config as a user would; ``accelerator="gpu"`` runs
     on the first CUDA device (``benchmarks/bench_gpu.py``). ``fused_ssim_patch`` swaps
     ``undemon.losses.ssim`` for :func:`fused_ssim` in this process, to measure that proposal end to end.
     """
@@ -213,19 +216,16 @@ def train_case(
     warnings.filterwarnings("ignore")  # Lightning's "few workers" / "no val" advice is not the point here
     seed_everything(0, workers=True)
     data_cfg, model_cfg, cfg = data_config(preset, height, width, batch_size, model_name)
+    model_cfg.speed.channels_last = channels_last
+    model_cfg.speed.compile_nets = compile_nets
+    model_cfg.speed.compile_losses = compile_losses
+    model_cfg.optim.fused = fused_adam
     batch = first_batch(data_cfg)
     rss_data = bc.peak_rss_mb()
     model = UnDEMoN(model=model_cfg, height=height, width=width, num_frames=data_cfg.num_frames)
     on_gpu = accelerator == "gpu"
     device = torch.device("cuda" if on_gpu else "cpu")
     model = model.to(device)
-    if channels_last:
-        model = model.to(memory_format=torch.channels_last)
-    if compile_nets:
-        # nn.Module.compile() compiles in place: parameter names (and so checkpoints) stay unchanged,
-        # unlike wrapping in torch.compile(), which prefixes them with "_orig_mod.".
-        for net in model.nets().values():
-            net.compile()
     autocast_dtype = torch.bfloat16 if precision.startswith("bf16") else None
     autocast_dtype = torch.float16 if precision.startswith("16") else autocast_dtype
     total_steps = warmup + steps
@@ -336,6 +336,8 @@ def train_case(
         "peak_rss_mb_full": round(rss_full, 1),
         "accelerator": accelerator,
         "compile": compile_nets,
+        "compile_losses": compile_losses,
+        "fused_adam": fused_adam,
         "fused_ssim_patch": fused_ssim_patch,
         "device": torch.cuda.get_device_name(0) if on_gpu else bc.cpu_model(),
         "gpu_peak_mb_bare": gpu_bare,
@@ -479,6 +481,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "fused_ssim": {"fused_ssim_patch": True},
     "bf16-mixed": {"precision": "bf16-mixed"},
     "channels_last": {"channels_last": True},
+    "compile_losses": {"compile_losses": True},
+    "fused_adam": {"fused_adam": True},
+    "compile_losses+fused_adam": {"compile_losses": True, "fused_adam": True},
+    "compile_all+fused_adam": {"compile_losses": True, "compile_nets": True, "fused_adam": True},
     "real_loader": {"loader": "real"},
 }
 

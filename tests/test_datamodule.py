@@ -404,3 +404,42 @@ def test_trainer_augments_training_batches_only(tiny_dataset: Path) -> None:
     raw_val = dm.datasets["val"][int(val["index"][0])]
     torch.testing.assert_close(val["left"][0], raw_val["left"])  # untouched
     assert isinstance(val["gt_depth"], list)
+
+
+def test_image_cache_gives_the_same_samples_and_decodes_each_image_once(
+    tiny_dataset: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import undemon.data.kitti as kitti
+
+    split = tiny_dataset / "raw" / "splits" / "train_files.txt"
+    args = (tiny_dataset / "raw", split, 64, 128, 3)
+    plain, cached = kitti.KittiRawDataset(*args), kitti.KittiRawDataset(*args, cache_mb=64)
+    reads: list[Path] = []
+    real_read = kitti.read_image
+    monkeypatch.setattr(kitti, "read_image", lambda path: reads.append(Path(path)) or real_read(path))
+    for _ in range(2):  # the second epoch decodes nothing
+        for i in range(len(cached)):
+            a, b = plain[i], cached[i]
+            for key in ("left", "right", "sources", "sources_right", "K"):
+                torch.testing.assert_close(b[key], a[key], rtol=0, atol=0)
+    cached_reads = len(reads) - 2 * 6 * len(plain)  # the plain dataset reads 6 images per sample
+    assert cached_reads == len(set(reads)) == len(cached._image_cache)
+
+
+def test_image_cache_evicts_least_recently_used_within_its_limit() -> None:
+    from undemon.data.kitti import ImageCache
+
+    cache = ImageCache(limit_mb=3 * 4 / 2**20)  # room for three float32 scalars
+    for k in range(4):
+        cache.put(Path(str(k)), (1, 1), torch.tensor([float(k)]))
+        cache.get(Path("0"))  # keep "0" recently used
+    assert cache.get(Path("1")) is None and cache.get(Path("0")) is not None
+    assert len(cache) == 3 and cache.bytes == 12
+    assert len(ImageCache(0.0)) == 0 and ImageCache(0.0).limit == 0
+    with pytest.raises(ValueError, match=">= 0 MB"):
+        ImageCache(-1)
+
+
+def test_negative_cache_size_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match=r"data\.cache_mb"):
+        DataConfig(cache_mb=-1.0).validate()

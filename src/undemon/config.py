@@ -323,7 +323,8 @@ def validate_model_config(
     compile_modes = (None, "default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
     if model.speed.compile_mode not in compile_modes:
         raise ConfigError(
-            f"{prefix}.speed.compile_mode", f"must be one of {compile_modes}, got {model.speed.compile_mode!r}"
+            f"{prefix}.speed.compile_mode",
+            f"must be one of {compile_modes}, got {model.speed.compile_mode!r}",
         )
     loss = model.loss
     if not 1 <= loss.num_scales <= 4:

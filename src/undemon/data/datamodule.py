@@ -100,6 +100,8 @@ class DataConfig:
         batch_size: samples per device and step (all loaders).
         num_workers, pin_memory: DataLoader settings (pinning only when CUDA is available).
         check_files: resolve every image of every split at setup, so a missing file fails at once.
+        cache_mb: decoded, resized images kept in memory per dataset and loader worker (LRU), in MB;
+            0 = decode every time. Worth it when the images at network size fit (the synthetic world).
         augment: :class:`~undemon.data.augment.AugmentConfig` for training batches.
         synthetic: :class:`SyntheticConfig`, or ``None`` for real data.
     """
@@ -119,6 +121,7 @@ class DataConfig:
     num_workers: int = 4
     pin_memory: bool = True
     check_files: bool = True
+    cache_mb: float = 0.0
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     synthetic: SyntheticConfig | None = None
 
@@ -169,6 +172,8 @@ class DataConfig:
             raise ConfigError(f"{prefix}.gt_source", f"expected one of {GT_SOURCES}, got {self.gt_source!r}")
         if not isinstance(self.batch_size, int) or self.batch_size < 1:
             raise ConfigError(f"{prefix}.batch_size", f"a positive integer expected, got {self.batch_size}")
+        if self.cache_mb < 0:
+            raise ConfigError(f"{prefix}.cache_mb", f"a size in MB >= 0 expected, got {self.cache_mb}")
         if not isinstance(self.num_workers, int) or self.num_workers < 0:
             raise ConfigError(
                 f"{prefix}.num_workers", f"a non-negative integer expected, got {self.num_workers}"
@@ -279,6 +284,7 @@ class KittiDataModule(pl.LightningDataModule):
             "num_frames": num_frames,
             "image_ext": cfg.image_ext,
             "with_gt": stage != "train",
+            "cache_mb": cfg.cache_mb,
         }
         dataset: KittiStereoDataset
         if cfg.mode == "raw":

@@ -24,6 +24,7 @@ from __future__ import annotations
 import functools
 import re
 from abc import ABC, abstractmethod
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -549,6 +550,43 @@ def source_offsets(num_frames: int) -> tuple[int, ...]:
     raise ValueError(f"num_frames must be 1, 2 or odd, got {num_frames}")
 
 
+class ImageCache:
+    """Decoded, resized images by path, least recently used first out, up to ``limit_mb`` (0 = off).
+
+    Each loader worker holds its own cache (persistent workers keep it across epochs). A snippet dataset
+    reads every frame up to six times per epoch (as target, source, left and right view); the synthetic
+    world's few hundred frames at network size fit in tens of MB, so after the first epoch no PNG is
+    decoded again. The cached tensors are handed out as they are: callers must not modify them in place
+    (``flip`` and ``torch.stack`` copy).
+    """
+
+    def __init__(self, limit_mb: float = 0.0) -> None:
+        if limit_mb < 0:
+            raise ValueError(f"the image cache limit must be >= 0 MB, got {limit_mb}")
+        self.limit = int(limit_mb * 2**20)
+        self.bytes = 0
+        self._items: OrderedDict[Path, tuple[tuple[int, int], Tensor]] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def get(self, path: Path) -> tuple[tuple[int, int], Tensor] | None:
+        item = self._items.get(path)
+        if item is not None:
+            self._items.move_to_end(path)
+        return item
+
+    def put(self, path: Path, native: tuple[int, int], tensor: Tensor) -> None:
+        size = tensor.numel() * tensor.element_size()
+        if size > self.limit:
+            return
+        while self.bytes + size > self.limit:
+            _, (_, old) = self._items.popitem(last=False)
+            self.bytes -= old.numel() * old.element_size()
+        self._items[path] = (native, tensor)
+        self.bytes += size
+
+
 class KittiStereoDataset(Dataset, ABC):
     """Shared logic of the KITTI datasets: one split line -> a stereo pair (+ temporal snippet).
 
@@ -574,6 +612,7 @@ class KittiStereoDataset(Dataset, ABC):
         image_ext: ImageExt = "auto",
         with_gt: bool = False,
         split_format: str | None = None,
+        cache_mb: float = 0.0,
     ) -> None:
         self.root = Path(root)
         self.split_file = Path(split_file)
@@ -591,6 +630,7 @@ class KittiStereoDataset(Dataset, ABC):
                     line=entry.line,
                 )
         self._calibs: dict[str, RawCalib] = {}
+        self._image_cache = ImageCache(cache_mb)
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -676,16 +716,22 @@ class KittiStereoDataset(Dataset, ABC):
         return scale_intrinsics(K, native, self.size)
 
     def _load_view(self, path: Path, native: tuple[int, int], mirror: bool) -> Tensor:
-        img = read_image(path)
+        cached = self._image_cache.get(path)
+        if cached is None:
+            img = read_image(path)
+            image_size = (img.height, img.width)
+            tensor = image_to_tensor(img, self.size)
+            self._image_cache.put(path, image_size, tensor)
+        else:
+            image_size, tensor = cached
         # The calibration and the rescaled K hold for one native size: a stray image of another size
         # (a different camera or a resized copy) must not be averaged in silently.
-        if (img.height, img.width) != native:
+        if image_size != native:
             raise DataError(
                 path,
-                f"image is {img.height}x{img.width} (HxW), expected {native[0]}x{native[1]} like the "
-                "other images of this sample",
+                f"image is {image_size[0]}x{image_size[1]} (HxW), expected {native[0]}x{native[1]} like "
+                "the other images of this sample",
             )
-        tensor = image_to_tensor(img, self.size)
         return tensor.flip(-1) if mirror else tensor
 
     def __getitem__(self, index: int) -> dict[str, Tensor]:
@@ -754,11 +800,14 @@ class KittiRawDataset(KittiStereoDataset):
         with_gt: bool = False,
         split_format: str | None = None,
         gt_source: GtSource = "velodyne",
+        cache_mb: float = 0.0,
     ) -> None:
         if gt_source not in ("velodyne", "dense", "none"):
             raise ValueError(f"gt_source must be 'velodyne', 'dense' or 'none', got {gt_source!r}")
         self.gt_source = gt_source
-        super().__init__(root, split_file, height, width, num_frames, image_ext, with_gt, split_format)
+        super().__init__(
+            root, split_file, height, width, num_frames, image_ext, with_gt, split_format, cache_mb
+        )
 
     def image_stem(self, entry: SplitEntry, cam: int, offset: int) -> Path:
         return self.root / entry.folder / f"image_0{cam}" / "data" / f"{entry.frame + offset:010d}"
