@@ -273,12 +273,19 @@ def train_case(
             self.bare: list[float] = []
             self.adam: list[float] = []
             self.resumed: float | None = None
+            self.started: float | None = None
+            self.first_step: float | None = None
+
+        def on_train_start(self, trainer: Any, pl_module: Any) -> None:
+            self.started = time.perf_counter()
 
         def on_train_batch_end(self, trainer: Any, pl_module: Any, outputs: Any, b: Any, idx: int) -> None:
             sync()
             now = time.perf_counter()
             if self.resumed is not None:
                 self.full.append(now - self.resumed)
+            elif self.started is not None:
+                self.first_step = now - self.started  # includes torch.compile's compilation
             if loader == "cached":
                 t0 = time.perf_counter()
                 bare_step(pl_module, bare_inputs(pl_module, b), autocast_dtype)
@@ -328,6 +335,7 @@ def train_case(
         "steps_timed": len(full.samples),
         "global_step": int(trainer.global_step),
         "fit_seconds": fit_seconds,
+        "first_step_seconds": timer.first_step,
         "full": full.summary(),
         "steps_per_s": 1.0 / full.median,
         "samples_per_s": batch_size / full.median,
