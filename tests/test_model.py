@@ -349,3 +349,26 @@ def test_compiled_losses_match_eager() -> None:
         torch.testing.assert_close(loss_c, loss_ref, rtol=1e-5, atol=1e-6)
         for name, grad in grads_ref.items():
             torch.testing.assert_close(grads_c[name], grad, rtol=1e-3, atol=1e-6, msg=name)
+
+
+def test_post_processed_validation_uses_the_flip_averaged_disparity(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``metrics.post_process`` feeds eval.py's post-processing of (disp, disp of the flipped image)."""
+    from undemon.config import MetricsConfig
+    from undemon.eval.depth import disparity_to_depth_at_gt, post_process_disparity
+
+    torch.manual_seed(0)
+    model = make_model("d", metrics=MetricsConfig(crop="none", post_process=True)).eval()
+    monkeypatch.setattr(model, "log_dict", lambda *a, **k: None)
+    batch = make_batch(b=2)
+    gt = torch.rand(2, H, W) * 20 + 5
+    batch.update(gt_depth=list(gt), gt_focal=torch.full((2,), 0.58 * W))
+    with torch.no_grad():
+        model._eval_step(batch, "val", model.val_depth)
+        disp = model.dispnet(batch["left"])[0][:, 0]
+        flipped = model.dispnet(batch["left"].flip(-1))[0][:, 0]
+    got = model.val_depth.compute()["abs_rel"]
+    pp = post_process_disparity(disp, flipped)
+    assert not torch.allclose(pp, disp)  # the check below can tell the two apart
+    expected = model.test_depth
+    expected.update([disparity_to_depth_at_gt(pp[i], (H, W), 0.58 * W, 0.54) for i in range(2)], list(gt))
+    torch.testing.assert_close(got, expected.compute()["abs_rel"])

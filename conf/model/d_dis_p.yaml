@@ -29,6 +29,7 @@ metrics:
   min_depth: 0.001
   max_depth: 80.0
   median_scaling: false
+  post_process: false     # monodepth flip post-processing for val/test (as eval.post_process)
 speed:                     # same maths, faster (benchmarks/README.md): NHWC nets, torch.compile
   channels_last: false
   compile_nets: false

@@ -108,6 +108,8 @@ class MetricsConfig:
     min_depth: float = 1e-3
     max_depth: float = 80.0
     median_scaling: bool = False
+    #: monodepth's flip post-processing (``eval.post_process`` of eval.py) for validation and test.
+    post_process: bool = False
 
 
 @dataclass

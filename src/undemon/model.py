@@ -54,7 +54,7 @@ from undemon.config import (
     validate_model_config,
 )
 from undemon.errors import UndemonError
-from undemon.eval.depth import DepthMetrics, disparity_to_depth_at_gt
+from undemon.eval.depth import DepthMetrics, disparity_to_depth_at_gt, post_process_disparity
 from undemon.geometry import (
     disp_to_depth,
     image_pyramid,
@@ -372,11 +372,15 @@ class UnDEMoN(LightningModule):
     def _eval_step(self, batch: Mapping[str, Any], stage: str, metric: DepthMetrics) -> None:
         left, right = batch["left"], batch["right"]
         d0 = self.dispnet(left)[0]
+        disp = d0[:, 0]
+        if self.cfg.metrics.post_process:
+            # The flipped image's *left* disparity, flipped back inside post_process_disparity.
+            disp = post_process_disparity(disp, self.dispnet(left.flip(-1))[0][:, 0])
         preds = []
         for i, gt in enumerate(batch["gt_depth"]):
             preds.append(
                 disparity_to_depth_at_gt(
-                    d0[i, 0], tuple(gt.shape[-2:]), batch["gt_focal"][i], batch["baseline"][i]
+                    disp[i], tuple(gt.shape[-2:]), batch["gt_focal"][i], batch["baseline"][i]
                 )
             )
         metric.update(preds, list(batch["gt_depth"]))

@@ -364,6 +364,15 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         "model": cfg.model.name,
         "nets": list(cfg.model.nets),
         "seed": int(cfg.seed),
+        # How val/test were measured (the baseline row uses the same crop, caps and ground truth).
+        "protocol": {
+            "crop": model.cfg.metrics.crop,
+            "min_depth": model.cfg.metrics.min_depth,
+            "max_depth": model.cfg.metrics.max_depth,
+            "median_scaling": model.cfg.metrics.median_scaling,
+            "post_process": model.cfg.metrics.post_process,
+            "gt_source": cfg.data.gt_source,
+        },
         "steps": _trained_steps(trainer, last),
         "seconds": None,
         "data_seconds": round(data_seconds, 2),
