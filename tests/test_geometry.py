@@ -314,3 +314,15 @@ def test_inverse_warp_gradients_reach_depth_and_pose() -> None:
     (warped * valid).sum().backward()
     for grad in (depth.grad, vec.grad):
         assert grad is not None and torch.isfinite(grad).all() and grad.abs().sum() > 0
+
+
+def test_in_view_mask_known_answer() -> None:
+    from undemon.geometry import in_view_mask
+
+    # W = 4: -0.5 of the width reads columns -2, -1, 0, 1; +0.5 reads 2, 3, 4, 5.
+    left = in_view_mask(torch.full((1, 1, 1, 4), -0.5))
+    right = in_view_mask(torch.full((1, 1, 1, 4), 0.5))
+    assert left.flatten().tolist() == [0.0, 0.0, 1.0, 1.0]
+    assert right.flatten().tolist() == [1.0, 1.0, 0.0, 0.0]
+    # Exactly on the last column is still inside (align_corners=True columns).
+    assert in_view_mask(torch.full((1, 1, 1, 4), 0.25)).flatten().tolist() == [1.0, 1.0, 1.0, 0.0]

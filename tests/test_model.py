@@ -372,3 +372,21 @@ def test_post_processed_validation_uses_the_flip_averaged_disparity(monkeypatch:
     expected = model.test_depth
     expected.update([disparity_to_depth_at_gt(pp[i], (H, W), 0.58 * W, 0.54) for i in range(2)], list(gt))
     torch.testing.assert_close(got, expected.compute()["abs_rel"])
+
+
+def test_out_of_view_mask_leaves_the_left_strip_out_of_l1ap() -> None:
+    """With ``loss.mask_out_of_view`` the left strip of the left view (no match in the right image)
+    no longer counts: corrupting it changes L1ap without the mask and not with it."""
+    torch.manual_seed(0)
+    losses = {}
+    for masked in (False, True):
+        model = make_model("d", loss=LossConfig(mask_out_of_view=masked))
+        _constant_disparity(model, 0.125)  # 8 of the 64 columns
+        batch = make_batch(b=1)
+        clean = model.compute_losses(batch)[1]["L1ap"]
+        batch["left"][..., :6] = (
+            1.0 - batch["left"][..., :6]
+        )  # inside the unmatched strip (with SSIM's margin)
+        losses[masked] = (clean, model.compute_losses(batch)[1]["L1ap"])
+    assert not torch.allclose(*losses[False])
+    torch.testing.assert_close(*losses[True])

@@ -69,6 +69,11 @@ class LossConfig:
     alpha: float = 0.85  # SSIM weight of the appearance loss (L1 gets 1 - alpha)
     charb_alpha: float = 0.45  # generalised Charbonnier exponent
     charb_eps: float = 1e-3  # generalised Charbonnier epsilon
+    #: Leave out of L1ap the pixels whose match lies outside the other view (the left image's left strip
+    #: of width d_l·W, the right image's right strip), found with the disparity detached. The paper
+    #: (like monodepth) averages over every pixel; those pixels can only be matched against the sampler's
+    #: zero padding, which drags their disparity towards 0 (the dark strip at the left edge).
+    mask_out_of_view: bool = False
 
 
 @dataclass

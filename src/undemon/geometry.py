@@ -24,6 +24,7 @@ __all__ = [
     "depth_to_disp",
     "disp_to_depth",
     "image_pyramid",
+    "in_view_mask",
     "inverse_warp",
     "mat_to_pose_vec",
     "pose_vec_to_mat",
@@ -69,6 +70,21 @@ def warp_horizontal(img: Tensor, disp: Tensor, padding_mode: PaddingMode = "zero
     grid = torch.stack((grid_x, torch.zeros_like(grid_x)), dim=-1)  # (B·H),1,W,2
     out = F.grid_sample(rows, grid, mode="bilinear", padding_mode=padding_mode, align_corners=True)
     return out.reshape(b, h, c, w).permute(0, 2, 1, 3)
+
+
+def in_view_mask(disp: Tensor) -> Tensor:
+    """Where `warp_horizontal` with this disparity samples inside the image: ``B,1,H,W`` float 0/1.
+
+    Pixel ``x`` reads column ``x + disp·W``, which must lie in ``[0, W-1]`` (``align_corners=True``
+    columns), so with ``-d_l`` the left view's leftmost ``d_l·W`` columns and with ``+d_r`` the right
+    view's rightmost columns fall out.
+
+    Args:
+        disp: ``B,1,H,W`` signed disparity, fraction of the width, as passed to `warp_horizontal`.
+    """
+    w = disp.shape[-1]
+    x = torch.arange(w, device=disp.device, dtype=disp.dtype) + disp * w
+    return ((x >= 0) & (x <= w - 1)).to(disp.dtype)
 
 
 def _per_batch(value: Tensor | float, like: Tensor) -> Tensor | float:

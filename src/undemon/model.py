@@ -58,6 +58,7 @@ from undemon.eval.depth import DepthMetrics, disparity_to_depth_at_gt, post_proc
 from undemon.geometry import (
     disp_to_depth,
     image_pyramid,
+    in_view_mask,
     inverse_warp,
     pose_vec_to_mat,
     pyramid_intrinsics,
@@ -230,8 +231,10 @@ class UnDEMoN(LightningModule):
             target = targets[s]
             source = torch.cat((target[b:], target[:b]))  # right for the left view, left for the right
             # I'_l = warp(I_r, -d_l), I'_r = warp(I_l, +d_r) in one call.
-            estimate = self._losses.warp(source, torch.cat((-d_l, d_r)))
-            ap_s = self._appearance(target, estimate)
+            shift = torch.cat((-d_l, d_r))
+            estimate = self._losses.warp(source, shift)
+            mask = in_view_mask(shift.detach()) if lc.mask_out_of_view else None
+            ap_s = self._appearance(target, estimate, mask=mask)
             ap1 = ap1 + 2.0 * ap_s
             if s == 0:
                 bis_finest, recon_bis = estimate, ap_s
