@@ -306,10 +306,12 @@ def test_published_tables_by_protocol() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("precision", ["32-true", "bf16-mixed"])
 def test_eval_reproduces_the_training_test_metrics(
-    tiny_dataset: Path, checkpoint: Path, tmp_path: Path
+    tiny_dataset: Path, checkpoint: Path, tmp_path: Path, precision: str
 ) -> None:
-    """One metric implementation: Lightning's test loop of the model and evaluate() agree."""
+    """One metric implementation: Lightning's test loop of the model and evaluate() agree, also when the
+    trainer runs in bf16 (validation and test always run in float32)."""
     from lightning.pytorch import Trainer
 
     from undemon.data.datamodule import KittiDataModule
@@ -328,7 +330,13 @@ def test_eval_reproduces_the_training_test_metrics(
         "batch_size": 2,
         "num_workers": 0,
     }
-    trainer = Trainer(accelerator="cpu", logger=False, enable_progress_bar=False, enable_model_summary=False)
+    trainer = Trainer(
+        accelerator="cpu",
+        precision=precision,
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+    )
     trainer.test(model, datamodule=KittiDataModule(data), verbose=False)
     logged = {
         k.removeprefix("test/"): float(v)

@@ -66,6 +66,8 @@ def check_outputs(run_dir: Path, model: str) -> dict:
         assert all(isinstance(v, float) for v in metrics[section].values())
     assert metrics["model"] == model
     assert {"seed", "steps", "seconds"} <= set(metrics)
+    assert metrics["protocol"]["crop"] == "garg" and metrics["protocol"]["gt_source"] in ("velodyne", "dense")
+    assert metrics["machine"]["cpu_seconds"] > 0 and metrics["machine"]["cores"] >= 1
     last = run_dir / "checkpoints" / "last.ckpt"
     assert last.is_file()
     ckpt = torch.load(last, weights_only=True)

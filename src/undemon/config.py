@@ -6,8 +6,8 @@ patch is merged *into a typed node*: a misspelt key (``model.loss.lambda_lr_typo
 or a wrongly typed value fails at composition, before anything runs. ``callbacks`` is the one untyped
 mapping (each entry is an instantiable ``_target_`` node owned by ``conf/callbacks/``).
 
-Importing this module registers the schemas and the ``undemon_run_dir`` resolver; ``train.py`` and the
-tests import it before composing.
+Importing this module registers the schemas and the ``undemon_run_dir`` / ``undemon_cpu_precision``
+resolvers; ``train.py`` and the tests import it before composing.
 
 Checks that need more than one value (image size divisible by 32, PoseNet needs ``num_frames >= 2``, an
 allowed net combination, ...) live in :func:`validate_train_config` and raise
@@ -283,13 +283,25 @@ def _run_dir(resume: str | None, default: str) -> str:
     return str(resume) if resume not in (None, "", "None", "null") else default
 
 
+def cpu_precision() -> str:
+    """``trainer.precision`` for a CPU run: ``bf16-mixed`` where the CPU has native bf16 matrix units
+    (AMX or AVX512-BF16, where bf16 convolutions run ~2.5x faster than fp32), else ``32-true`` (without
+    them bf16 is emulated and slower). Used as ``${undemon_cpu_precision:}``."""
+    import torch
+
+    native = torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
+    return "bf16-mixed" if native else "32-true"
+
+
 def register_configs() -> None:
-    """Store the schemas in Hydra's ConfigStore and register the ``undemon_run_dir`` resolver
-    (idempotent)."""
+    """Store the schemas in Hydra's ConfigStore and register the ``undemon_run_dir`` and
+    ``undemon_cpu_precision`` resolvers (idempotent)."""
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     if not OmegaConf.has_resolver("undemon_run_dir"):
         OmegaConf.register_new_resolver("undemon_run_dir", _run_dir)
+    if not OmegaConf.has_resolver("undemon_cpu_precision"):
+        OmegaConf.register_new_resolver("undemon_cpu_precision", cpu_precision)
 
 
 register_configs()

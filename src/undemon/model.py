@@ -373,6 +373,12 @@ class UnDEMoN(LightningModule):
         return bis, dis
 
     def _eval_step(self, batch: Mapping[str, Any], stage: str, metric: DepthMetrics) -> None:
+        # Always in float32, whatever the trainer's precision: validation and test then give the numbers
+        # eval.py gives for the same checkpoint (bf16 disparities differ by ~0.4 %).
+        with torch.autocast(batch["left"].device.type, enabled=False):
+            self._eval_step_fp32(batch, stage, metric)
+
+    def _eval_step_fp32(self, batch: Mapping[str, Any], stage: str, metric: DepthMetrics) -> None:
         left, right = batch["left"], batch["right"]
         d0 = self.dispnet(left)[0]
         disp = d0[:, 0]

@@ -300,7 +300,13 @@ def _report(result: Mapping[str, Any], tb_dir: str | None) -> None:
             f"abs rel: model {test['abs_rel']:.4f} vs train-set mean {base['abs_rel']:.4f} "
             f"(ratio {test['abs_rel'] / base['abs_rel']:.3f})"
         )
-    console.print(f"steps: {result['steps']}, wall time: {result['seconds']:.0f} s")
+    usage = result.get("machine") or {}
+    steal = usage.get("steal_fraction")
+    steal_text = f", {steal:.0%} of the machine's CPU stolen by the hypervisor" if steal else ""
+    console.print(
+        f"steps: {result['steps']}, wall time: {result['seconds']:.0f} s "
+        f"(CPU {usage.get('cpu_seconds', float('nan')):.0f} s{steal_text})"
+    )
     console.print(f"run directory: {result['run_dir']}  (metrics: {result['run_dir']}/{METRICS_FILE})")
     if tb_dir:
         console.print(f"TensorBoard: tensorboard --logdir {tb_dir}")
@@ -336,6 +342,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         undemon.errors.UndemonError: for bad data or an aborted training (non-finite losses).
     """
     start = time.perf_counter()
+    usage_start = MachineUsage.now()
     validate_train_config(cfg)
     out_dir = Path(cfg.paths.output_dir)
     resume_ckpt = _resume_checkpoint(cfg, out_dir)
@@ -393,11 +400,51 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         if cfg.baseline and trainer.is_global_zero:
             result["baseline"] = compute_baseline(datamodule, model.cfg.metrics)
     result["seconds"] = round(time.perf_counter() - start, 2)
+    result["machine"] = usage_start.since()
     if trainer.is_global_zero:
         if cfg.test:
             write_json_atomic(out_dir / METRICS_FILE, result)
         _report(result, tb_dir)
     return result
+
+
+class MachineUsage:
+    """CPU seconds of this process (and its finished children: data workers, generators) and the
+    machine's CPU steal counter, so a wall time can be read against how much CPU the run actually got."""
+
+    def __init__(self, cpu_seconds: float, steal_ticks: int | None, total_ticks: int | None) -> None:
+        self.cpu_seconds = cpu_seconds
+        self.steal_ticks = steal_ticks
+        self.total_ticks = total_ticks
+
+    @classmethod
+    def now(cls) -> MachineUsage:
+        import resource
+
+        cpu = sum(
+            getattr(resource.getrusage(who), field)
+            for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+            for field in ("ru_utime", "ru_stime")
+        )
+        try:  # Linux: "cpu user nice system idle iowait irq softirq steal ..." in clock ticks
+            fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+            return cls(cpu, fields[7], sum(fields[:8]))
+        except (OSError, ValueError, IndexError):
+            return cls(cpu, None, None)
+
+    def since(self) -> dict[str, Any]:
+        """``cpu_seconds`` used since this snapshot, ``cores``, and ``steal_fraction``: the share of the
+        machine's CPU time the hypervisor gave to other guests meanwhile (``None`` off Linux)."""
+        end = MachineUsage.now()
+        steal = None
+        if self.steal_ticks is not None and end.steal_ticks is not None:
+            total = max(1, (end.total_ticks or 0) - (self.total_ticks or 0))
+            steal = round((end.steal_ticks - self.steal_ticks) / total, 3)
+        return {
+            "cpu_seconds": round(end.cpu_seconds - self.cpu_seconds, 1),
+            "cores": os.cpu_count(),
+            "steal_fraction": steal,
+        }
 
 
 def finite_or_none(value: float) -> float | None:
