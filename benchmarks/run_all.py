@@ -58,6 +58,7 @@ def headline(results: dict[str, Any]) -> dict[str, Any]:
     train = results.get("train", {})
     out["step_overhead_d_dis_p"] = train.get("step_overhead_d_dis_p")
     out["step_overhead_d_dis_p_case"] = train.get("headline_case")
+    out["step_overhead_d_dis_p_default"] = train.get("step_overhead_d_dis_p_default")
     paper = train.get("cases", {}).get("d_dis_p@256x512b4", {})
     out["step_overhead_d_dis_p_256x512"] = paper.get("overhead")
     loader = results.get("loader", {})
