@@ -12,7 +12,8 @@
 #   synthetic disparities are a few percent of the width; starting at 5x the true disparity puts most
 #   warped pixels on the wrong texture, where the bilinear sampler's gradient is uninformative.
 # - No augmentation: in a run this short it costs more than it gives (val abs rel after 200 steps 0.241
-#   with the paper's flips, crops and colour changes, 0.169 without).
+#   with the paper's flips, crops and colour changes in fp32, 0.169 without them in bf16; the two runs
+#   also differed in precision and schedule length, 400 vs 800 steps, so the comparison is indicative).
 # - L1ap leaves out the pixels whose match falls outside the other view (loss.mask_out_of_view).
 # - bf16 autocast where the CPU has native bf16 units (AMX / AVX512-BF16): the step is ~1.6x faster;
 #   fp32 elsewhere (${undemon_cpu_precision:}). The losses stay in fp32.

@@ -105,17 +105,16 @@ class _LossFunctions:
     """The loss functions the training step calls, ``torch.compile``-d when ``speed.compile_losses``."""
 
     def __init__(self, speed: SpeedConfig) -> None:
-        fns = {
-            "appearance": appearance_loss,
-            "smoothness": smoothness_loss,
-            "lr_consistency": lr_consistency_loss,
-            "warp": warp_horizontal,
-        }
-        for name, fn in fns.items():
-            if speed.compile_losses:
-                # Dynamic shapes: one graph serves every scale and batch size instead of a recompile each.
-                fn = torch.compile(fn, dynamic=True, mode=speed.compile_mode)
-            setattr(self, name, fn)
+        def build(fn: Any) -> Any:
+            if not speed.compile_losses:
+                return fn
+            # Dynamic shapes: one graph serves every scale and batch size instead of a recompile each.
+            return torch.compile(fn, dynamic=True, mode=speed.compile_mode)
+
+        self.appearance = build(appearance_loss)
+        self.smoothness = build(smoothness_loss)
+        self.lr_consistency = build(lr_consistency_loss)
+        self.warp = build(warp_horizontal)
 
 
 class UnDEMoN(LightningModule):
@@ -164,8 +163,8 @@ class UnDEMoN(LightningModule):
             self.disnet = DISNet()
         if "posenet" in cfg.nets:
             self.posenet = PoseNet(num_frames, height, width, pose_scale=cfg.pose_scale)
-        self._losses = _LossFunctions(cfg.speed)
         speed = cfg.speed
+        self._losses = _LossFunctions(speed)
         if speed.channels_last:
             for net in self.nets().values():
                 net.to(memory_format=torch.channels_last)

@@ -24,6 +24,7 @@ import math
 import os
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +35,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint, ProgressBar, RichProgre
 from lightning.pytorch.loggers import Logger, TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
 
-from undemon.config import ModelConfig, to_dataclass, validate_train_config
+from undemon.config import ModelConfig, dataclass_to_dict, to_dataclass, validate_train_config
 from undemon.data.datamodule import DataConfig, KittiDataModule
 from undemon.errors import ConfigError
 from undemon.eval.depth import METRIC_NAMES, DepthMetrics, resize_mean_depth, train_set_mean_depth
@@ -372,14 +373,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         "nets": list(cfg.model.nets),
         "seed": int(cfg.seed),
         # How val/test were measured (the baseline row uses the same crop, caps and ground truth).
-        "protocol": {
-            "crop": model.cfg.metrics.crop,
-            "min_depth": model.cfg.metrics.min_depth,
-            "max_depth": model.cfg.metrics.max_depth,
-            "median_scaling": model.cfg.metrics.median_scaling,
-            "post_process": model.cfg.metrics.post_process,
-            "gt_source": cfg.data.gt_source,
-        },
+        "protocol": {**dataclass_to_dict(model.cfg.metrics), "gt_source": cfg.data.gt_source},
         "steps": _trained_steps(trainer, last),
         "seconds": None,
         "data_seconds": round(data_seconds, 2),
@@ -408,14 +402,14 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     return result
 
 
+@dataclass(frozen=True)
 class MachineUsage:
     """CPU seconds of this process (and its finished children: data workers, generators) and the
-    machine's CPU steal counter, so a wall time can be read against how much CPU the run actually got."""
+    machine's CPU tick counters, so a wall time can be read against how much CPU the run actually got."""
 
-    def __init__(self, cpu_seconds: float, steal_ticks: int | None, total_ticks: int | None) -> None:
-        self.cpu_seconds = cpu_seconds
-        self.steal_ticks = steal_ticks
-        self.total_ticks = total_ticks
+    cpu_seconds: float
+    #: ``(steal, total)`` clock ticks of all CPUs from ``/proc/stat``; ``None`` off Linux.
+    ticks: tuple[int, int] | None
 
     @classmethod
     def now(cls) -> MachineUsage:
@@ -428,18 +422,17 @@ class MachineUsage:
         )
         try:  # Linux: "cpu user nice system idle iowait irq softirq steal ..." in clock ticks
             fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-            return cls(cpu, fields[7], sum(fields[:8]))
+            return cls(cpu, (fields[7], sum(fields[:8])))
         except (OSError, ValueError, IndexError):
-            return cls(cpu, None, None)
+            return cls(cpu, None)
 
     def since(self) -> dict[str, Any]:
         """``cpu_seconds`` used since this snapshot, ``cores``, and ``steal_fraction``: the share of the
         machine's CPU time the hypervisor gave to other guests meanwhile (``None`` off Linux)."""
         end = MachineUsage.now()
         steal = None
-        if self.steal_ticks is not None and end.steal_ticks is not None:
-            total = max(1, (end.total_ticks or 0) - (self.total_ticks or 0))
-            steal = round((end.steal_ticks - self.steal_ticks) / total, 3)
+        if self.ticks is not None and end.ticks is not None:
+            steal = round((end.ticks[0] - self.ticks[0]) / max(1, end.ticks[1] - self.ticks[1]), 3)
         return {
             "cpu_seconds": round(end.cpu_seconds - self.cpu_seconds, 1),
             "cores": os.cpu_count(),
