@@ -18,9 +18,10 @@ What is measured (``train`` section of ``benchmarks/results.json``):
 * ``overhead = median(full) / median(bare)`` — the issue's "full step ≤ 1.25x bare forward+backward".
   ``overhead_vs_bare_plus_adam`` also counts the optimizer step as unavoidable work.
 
-Prototypes (``prototypes`` section, each checked numerically against the project's function):
-a fused SSIM (one ``avg_pool2d`` over the 5 stacked moment maps instead of 5 calls) and a row-warp via
-a 1-D gather (``warp_horizontal`` without ``grid_sample``).
+Prototypes (``prototypes`` section, each checked numerically against the project's function): SSIM
+with ``avg_pool2d`` window means (the formulation before ``box_mean3x3``), eager and compiled; the
+appearance loss compiled (``model.speed.compile_losses``); the row warp via a 1-D gather and
+compiled.
 
     python benchmarks/bench_train.py [--quick] [--models d,d_dis,d_dis_p] [--json out.json]
 """
@@ -188,7 +189,7 @@ def train_case(
     compile_nets: bool = False,
     compile_losses: bool = False,
     fused_adam: bool | None = None,
-    fused_ssim_patch: bool = False,
+    pooled_ssim_patch: bool = False,
 ) -> dict[str, Any]:
     """Full steps (Trainer) interleaved with bare forward+backward steps; one spawned child runs this.
 
@@ -197,8 +198,9 @@ def train_case(
     ``channels_last``, ``compile_nets``, ``compile_losses`` (``model.speed.*``), ``fused_adam``
     (``model.optim.fused``) and ``precision`` (a Lightning precision string) are the switches the issue
     asks about, set through the model config as a user would; ``accelerator="gpu"`` runs
-    on the first CUDA device (``benchmarks/bench_gpu.py``). ``fused_ssim_patch`` swaps
-    ``undemon.losses.ssim`` for :func:`fused_ssim` in this process, to measure that proposal end to end.
+    on the first CUDA device (``benchmarks/bench_gpu.py``). ``pooled_ssim_patch`` swaps
+    ``undemon.losses.ssim`` for :func:`pooled_ssim` in this process, to measure that alternative end to
+    end.
     """
     import torch
     from lightning.pytorch import Callback, Trainer, seed_everything
@@ -209,10 +211,10 @@ def train_case(
 
     if threads:
         torch.set_num_threads(threads)
-    if fused_ssim_patch:
+    if pooled_ssim_patch:
         import undemon.losses
 
-        undemon.losses.ssim = fused_ssim  # appearance_loss looks the name up at call time
+        undemon.losses.ssim = pooled_ssim  # appearance_loss looks the name up at call time
     warnings.filterwarnings("ignore")  # Lightning's "few workers" / "no val" advice is not the point here
     seed_everything(0, workers=True)
     data_cfg, model_cfg, cfg = data_config(preset, height, width, batch_size, model_name)
@@ -346,7 +348,7 @@ def train_case(
         "compile": compile_nets,
         "compile_losses": compile_losses,
         "fused_adam": fused_adam,
-        "fused_ssim_patch": fused_ssim_patch,
+        "pooled_ssim_patch": pooled_ssim_patch,
         "device": torch.cuda.get_device_name(0) if on_gpu else bc.cpu_model(),
         "gpu_peak_mb_bare": gpu_bare,
         "gpu_peak_mb_full": gpu_full,
@@ -368,14 +370,9 @@ def train_case(
 
 
 # ------------------------------------------------------------------------------------- prototypes
-def fused_ssim(x: Any, y: Any, padding: str = "valid") -> Any:
-    """SSIM map (3x3 box window) with one pooling call over the five stacked moment maps.
-
-    Same maths and signature as :func:`undemon.losses.ssim`: ``μx, μy, E[x²], E[y²], E[xy]`` from one
-    ``avg_pool2d`` of a ``5B,C,H,W`` stack, so the 5 separate pooling kernels (and their 5 backward
-    kernels) become one of each, and the products are formed once (``μxμy`` is used twice).
-    """
-    import torch
+def pooled_ssim(x: Any, y: Any, padding: str = "valid") -> Any:
+    """:func:`undemon.losses.ssim` with its window means taken by ``F.avg_pool2d`` (monodepth's
+    formulation, the project's before ``box_mean3x3``); same maths and signature."""
     import torch.nn.functional as F
 
     from undemon.losses import SSIM_C1, SSIM_C2
@@ -385,12 +382,15 @@ def fused_ssim(x: Any, y: Any, padding: str = "valid") -> Any:
     elif padding != "valid":
         raise ValueError(f"padding must be 'valid' or 'reflect', got {padding!r}")
 
-    b = x.shape[0]
-    moments = F.avg_pool2d(torch.cat((x, y, x * x, y * y, x * y)), kernel_size=3, stride=1)
-    mu_x, mu_y, e_xx, e_yy, e_xy = moments.split(b)
-    mu_xx, mu_yy, mu_xy = mu_x * mu_x, mu_y * mu_y, mu_x * mu_y
-    num = (2 * mu_xy + SSIM_C1) * (2 * (e_xy - mu_xy) + SSIM_C2)
-    den = (mu_xx + mu_yy + SSIM_C1) * (e_xx - mu_xx + e_yy - mu_yy + SSIM_C2)
+    def pool(t: Any) -> Any:
+        return F.avg_pool2d(t, kernel_size=3, stride=1)
+
+    mu_x, mu_y = pool(x), pool(y)
+    var_x = pool(x * x) - mu_x * mu_x
+    var_y = pool(y * y) - mu_y * mu_y
+    cov_xy = pool(x * y) - mu_x * mu_y
+    num = (2 * mu_x * mu_y + SSIM_C1) * (2 * cov_xy + SSIM_C2)
+    den = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (var_x + var_y + SSIM_C2)
     return num / den
 
 
@@ -419,74 +419,94 @@ def gather_warp_horizontal(img: Any, disp: Any) -> Any:
     return v0 * (1 - frac) + v1 * frac
 
 
-def prototype_case(
-    height: int, width: int, batch: int, repeats: int, threads: int | None = None
+def compare_alternative(
+    reference: Any, alternative: Any, inputs: tuple[Any, ...], repeats: int
 ) -> dict[str, Any]:
-    """SSIM and warp prototypes vs the project's functions: forward+backward time and max deviation.
+    """Forward + backward (of the output's mean) of ``reference(*inputs)`` and ``alternative(*inputs)``:
+    timings, speed-up of the alternative, and the largest deviation of outputs and input gradients."""
+    import torch
+
+    leaves = tuple(t for t in inputs if t.requires_grad)
+
+    def outputs_and_grads(fn: Any) -> tuple[Any, tuple[Any, ...]]:
+        out = fn(*inputs)
+        return out.detach(), torch.autograd.grad(out.mean(), leaves)
+
+    def fwd_bwd(fn: Any) -> Any:
+        return lambda: outputs_and_grads(fn)
+
+    out_ref, g_ref = outputs_and_grads(reference)
+    out_alt, g_alt = outputs_and_grads(alternative)
+    # Two warm-up calls: a compiled function builds its graph in the first and may recompile once
+    # when the shapes of the second call mark a dimension dynamic.
+    t_ref = bc.time_calls(fwd_bwd(reference), repeats=repeats, warmup=2)
+    t_alt = bc.time_calls(fwd_bwd(alternative), repeats=repeats, warmup=2)
+    return {
+        "reference": t_ref.summary(),
+        "alternative": t_alt.summary(),
+        "speedup": t_ref.median / t_alt.median,
+        "max_abs_diff": float((out_ref - out_alt).abs().max()),
+        "max_abs_grad_diff": max(float((a - b).abs().max()) for a, b in zip(g_ref, g_alt, strict=True)),
+    }
+
+
+def prototype_case(
+    height: int, width: int, batch: int, repeats: int, threads: int | None = None, compiled: bool = True
+) -> dict[str, Any]:
+    """The loss functions against alternative implementations: forward+backward time and deviation.
 
     Shapes are those of one scale-0 stereo term of ``compute_losses`` (``2B,3,H,W`` images and a
-    ``2B,1,H,W`` disparity) at ``height x width``.
+    ``2B,1,H,W`` disparity) at ``height x width``. Each entry is ``"function → alternative"``; a
+    speed-up above 1 means the alternative is faster. ``compiled`` adds the ``torch.compile``
+    comparisons behind ``model.speed.compile_losses`` (minutes of compilation with a cold cache).
     """
     import torch
 
     from undemon.geometry import warp_horizontal
-    from undemon.losses import ssim
+    from undemon.losses import appearance_loss, ssim
 
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(0)
     n = 2 * batch
     x = torch.rand(n, 3, height, width)
-    y = (x + 0.1 * torch.randn_like(x)).clamp(0, 1)
+    y = (x + 0.1 * torch.randn_like(x)).clamp(0, 1).requires_grad_()
+    src = x.clone().requires_grad_()
     # Disparities up to 30 % of the width, so many samples leave the image (tests the padding).
     disp = (0.3 * torch.rand(n, 1, height, width)).requires_grad_()
 
-    def fwd_bwd(fn: Any, *args: Any) -> Any:
-        def run() -> None:
-            out = fn(*args)
-            out.mean().backward()
-            for a in args:
-                if a.grad is not None:
-                    a.grad = None
+    def warp(img: Any, d: Any) -> Any:
+        return warp_horizontal(img, -d)
 
-        return run
+    def gather_warp(img: Any, d: Any) -> Any:
+        return gather_warp_horizontal(img, -d)
 
-    out: dict[str, Any] = {"size": [height, width], "batch": n}
-    xg, yg = x.clone().requires_grad_(), y.clone().requires_grad_()
-    ref, new = ssim(xg, yg), fused_ssim(xg, yg)
-    g_ref = torch.autograd.grad(ref.sum(), (xg, yg))
-    g_new = torch.autograd.grad(new.sum(), (xg, yg))
-    t_ref = bc.time_calls(fwd_bwd(ssim, xg, yg), repeats=repeats, warmup=1)
-    t_new = bc.time_calls(fwd_bwd(fused_ssim, xg, yg), repeats=repeats, warmup=1)
-    out["ssim"] = {
-        "reference": t_ref.summary(),
-        "fused": t_new.summary(),
-        "speedup": t_ref.median / t_new.median,
-        "max_abs_diff": float((ref - new).detach().abs().max()),
-        "max_abs_grad_diff": max(float((a - b).abs().max()) for a, b in zip(g_ref, g_new, strict=True)),
+    cases: dict[str, tuple[Any, Any, tuple[Any, ...]]] = {
+        "ssim → avg_pool2d": (ssim, pooled_ssim, (x, y)),
+        "warp_horizontal → gather": (warp, gather_warp, (src, disp)),
     }
-    src = x.clone().requires_grad_()
-    ref, new = warp_horizontal(src, -disp), gather_warp_horizontal(src, -disp)
-    g_ref = torch.autograd.grad(ref.sum(), (src, disp))
-    g_new = torch.autograd.grad(new.sum(), (src, disp))
-    t_ref = bc.time_calls(fwd_bwd(lambda a, d: warp_horizontal(a, -d), src, disp), repeats=repeats, warmup=1)
-    t_new = bc.time_calls(
-        fwd_bwd(lambda a, d: gather_warp_horizontal(a, -d), src, disp), repeats=repeats, warmup=1
-    )
-    out["warp_horizontal"] = {
-        "reference": t_ref.summary(),
-        "gather": t_new.summary(),
-        "speedup": t_ref.median / t_new.median,
-        "max_abs_diff": float((ref - new).detach().abs().max()),
-        "max_abs_grad_diff": max(float((a - b).abs().max()) for a, b in zip(g_ref, g_new, strict=True)),
-    }
+    if compiled:
+
+        def compile_(fn: Any) -> Any:
+            return torch.compile(fn, dynamic=True)
+
+        cases.update(
+            {
+                "ssim (compiled) → avg_pool2d (compiled)": (compile_(ssim), compile_(pooled_ssim), (x, y)),
+                "appearance_loss → compiled": (appearance_loss, compile_(appearance_loss), (x, y)),
+                "warp_horizontal → compiled": (warp, compile_(warp), (src, disp)),
+            }
+        )
+    out: dict[str, Any] = {"size": [height, width], "batch": n, "alternatives": {}}
+    for name, (reference, alternative, inputs) in cases.items():
+        out["alternatives"][name] = compare_alternative(reference, alternative, inputs, repeats)
     return out
 
 
 # -------------------------------------------------------------------------------------------- run
 #: Switches measured on the full model at the default size: case suffix -> train_case keyword arguments.
 VARIANTS: dict[str, dict[str, Any]] = {
-    "fused_ssim": {"fused_ssim_patch": True},
+    "avg_pool_ssim": {"pooled_ssim_patch": True},
     "bf16-mixed": {"precision": "bf16-mixed"},
     "channels_last": {"channels_last": True},
     "compile_losses": {"compile_losses": True},
@@ -549,11 +569,18 @@ def run(
             batch=batch,
             repeats=3 if quick else 20,
             threads=threads,
+            compiled=not quick,
         )
     }
     if not quick:
         prototypes["256x512b4"] = bc.run_isolated(
-            "bench_train:prototype_case", height=256, width=512, batch=4, repeats=10, threads=threads
+            "bench_train:prototype_case",
+            height=256,
+            width=512,
+            batch=4,
+            repeats=10,
+            threads=threads,
+            compiled=False,  # the compiled comparisons are made at the recipe's size
         )
     default_key = f"d_dis_p@{h}x{w}b{batch}"
     # The headline is the best d_dis_p configuration at this size (each against its own bare nets, in the
@@ -612,21 +639,20 @@ def print_tables(result: dict[str, Any]) -> None:
         if "error" in proto:
             rows.append([key, "error", "-", "-", "-", "-"])
             continue
-        for op, impl in (("ssim", "fused"), ("warp_horizontal", "gather")):
-            p = proto[op]
+        for name, p in proto["alternatives"].items():
             rows.append(
                 [
-                    f"{op} {key}",
+                    f"{name} {key}",
                     p["reference"]["median_s"] * 1e3,
-                    p[impl]["median_s"] * 1e3,
+                    p["alternative"]["median_s"] * 1e3,
                     p["speedup"],
                     p["max_abs_diff"],
                     p["max_abs_grad_diff"],
                 ]
             )
     bc.print_table(
-        "Loss prototypes (forward + backward of one scale-0 stereo term)",
-        ["op", "project ms", "prototype ms", "speed-up", "max|Δ| out", "max|Δ| grad"],
+        "Loss functions vs alternatives (forward + backward of one scale-0 stereo term)",
+        ["function → alternative", "function ms", "alternative ms", "speed-up", "max|Δ| out", "max|Δ| grad"],
         rows,
     )
 

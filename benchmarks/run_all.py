@@ -185,16 +185,19 @@ def markdown(results: dict[str, Any]) -> str:
                 f"{bc.fmt(c.get('overhead_vs_bare_plus_adam'))} | {bc.fmt(c['samples_per_s'])} | "
                 f"{c['peak_rss_mb_full']} |"
             )
-        lines += ["", "| prototype | project ms | prototype ms | speed-up | max abs diff (out / grad) |"]
-        lines += ["|---|---|---|---|---|"]
+        lines += [
+            "",
+            "| function → alternative | function ms | alternative ms | speed-up "
+            "| max abs diff (out / grad) |",
+            "|---|---|---|---|---|",
+        ]
         for key, p in train.get("prototypes", {}).items():
             if "error" in p:
                 continue
-            for op, impl in (("ssim", "fused"), ("warp_horizontal", "gather")):
-                q = p[op]
+            for name, q in p["alternatives"].items():
                 lines.append(
-                    f"| {op} → {impl} ({key}, fwd+bwd) | {bc.fmt(q['reference']['median_s'] * 1e3)} | "
-                    f"{bc.fmt(q[impl]['median_s'] * 1e3)} | {bc.fmt(q['speedup'])} | "
+                    f"| {name} ({key}, fwd+bwd) | {bc.fmt(q['reference']['median_s'] * 1e3)} | "
+                    f"{bc.fmt(q['alternative']['median_s'] * 1e3)} | {bc.fmt(q['speedup'])} | "
                     f"{bc.fmt(q['max_abs_diff'])} / {bc.fmt(q['max_abs_grad_diff'])} |"
                 )
     loader = results.get("loader", {})

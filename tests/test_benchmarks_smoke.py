@@ -53,8 +53,11 @@ def test_run_all_quick_writes_every_headline_key(
     assert "error" not in results["train"]["cases"]["d_dis_p@64x128b2"]
     # The prototypes must agree with the project's functions (not a timing: a correctness check).
     proto = results["train"]["prototypes"]["64x128b2"]
-    assert proto["ssim"]["max_abs_diff"] < 1e-5
-    assert proto["warp_horizontal"]["max_abs_diff"] < 1e-4
+    assert set(proto["alternatives"]) == {"ssim → avg_pool2d", "warp_horizontal → gather"}
+    # Summation order differs (shifted adds vs pooling); E[x²] - μ² amplifies that to ~1e-5 in SSIM.
+    assert proto["alternatives"]["ssim → avg_pool2d"]["max_abs_diff"] < 1e-4
+    assert proto["alternatives"]["ssim → avg_pool2d"]["max_abs_grad_diff"] < 1e-5
+    assert proto["alternatives"]["warp_horizontal → gather"]["max_abs_diff"] < 1e-4
     assert results["loader"]["cases"]["64x128b2+cached_decode"]["identical_samples"] is True
     assert results["eval"]["case"]["prototype"]["identical_maps"] is True
     assert results["machine"]["cores"] >= 1

@@ -10,6 +10,7 @@ import torch
 from undemon.geometry import warp_horizontal
 from undemon.losses import (
     appearance_loss,
+    box_mean3x3,
     charbonnier,
     lr_consistency_loss,
     smoothness_loss,
@@ -43,6 +44,21 @@ def test_charbonnier_hand_values() -> None:
 
 
 # ------------------------------------------------------------------------------------------ ssim
+
+
+def test_box_mean_hand_value_and_equals_average_pooling_with_its_gradient() -> None:
+    ramp = torch.arange(20, dtype=torch.float32).view(1, 1, 4, 5)
+    # Window centred on (1, 1): rows 0-2, columns 0-2 of the ramp 5·y + x -> mean 5·1 + 1 = 6.
+    assert box_mean3x3(ramp)[0, 0, 0, 0].item() == pytest.approx(6.0)
+    assert box_mean3x3(ramp).shape == (1, 1, 2, 3)
+    x = texture(2, 3, 9, 13).requires_grad_()
+    weights = torch.rand(2, 3, 7, 11)
+    ours = box_mean3x3(x)
+    pooled = torch.nn.functional.avg_pool2d(x, kernel_size=3, stride=1)
+    torch.testing.assert_close(ours, pooled)
+    (g_ours,) = torch.autograd.grad((ours * weights).sum(), x)
+    (g_pooled,) = torch.autograd.grad((pooled * weights).sum(), x)
+    torch.testing.assert_close(g_ours, g_pooled)
 
 
 def test_ssim_of_identical_images_is_one() -> None:

@@ -123,9 +123,10 @@ class SpeedConfig:
 
     ``channels_last``: the nets' weights (and hence their activations) in NHWC, the layout oneDNN and
     cuDNN convolutions prefer, especially in bf16. ``compile_nets`` / ``compile_losses``:
-    ``torch.compile`` of each net (in place, so checkpoints keep their keys) and of the loss functions
-    (fuses the chains of elementwise SSIM/Charbonnier/warp operations into a few kernels; shapes are
-    compiled dynamically, so the four scales share one graph per function). Compilation costs tens of
+    ``torch.compile`` of each net (in place, so checkpoints keep their keys) and of the appearance and
+    smoothness losses (fuses their chains of elementwise SSIM/Charbonnier operations into a few
+    kernels; shapes are compiled dynamically, so the four scales share one graph per function; the
+    warps stay eager, they were slower compiled). Compilation costs tens of
     seconds to minutes before the first step (cached on disk for later runs), so it pays off for long
     runs only. ``compile_mode``: ``torch.compile``'s ``mode`` (``None`` = default).
     """

@@ -21,6 +21,7 @@ from undemon.geometry import PaddingMode, warp_horizontal
 
 __all__ = [
     "appearance_loss",
+    "box_mean3x3",
     "charbonnier",
     "lr_consistency_loss",
     "smoothness_loss",
@@ -49,12 +50,25 @@ def _pad(x: Tensor, padding: Literal["valid", "reflect"]) -> Tensor:
     raise ValueError(f"padding must be 'valid' or 'reflect', got {padding!r}")
 
 
+def box_mean3x3(x: Tensor) -> Tensor:
+    """Mean over each 3x3 window, no padding: ``B,C,H,W`` -> ``B,C,H-2,W-2``.
+
+    Equal to ``F.avg_pool2d(x, 3, stride=1)`` (to float rounding) but written as separable sums of
+    shifted views: autograd's backward is then a few strided adds instead of ``avg_pool2d_backward``,
+    and ``torch.compile`` fuses the whole SSIM into pointwise kernels. SSIM forward + backward at
+    ``16,3,64,128`` on 2 CPU cores: 2.5x faster than with ``avg_pool2d`` eager, 1.6x compiled (the
+    ``train.prototypes`` of ``benchmarks/results.json``).
+    """
+    rows = x[..., :, :-2] + x[..., :, 1:-1] + x[..., :, 2:]
+    return (rows[..., :-2, :] + rows[..., 1:-1, :] + rows[..., 2:, :]) * (1.0 / 9.0)
+
+
 def ssim(x: Tensor, y: Tensor, padding: Literal["valid", "reflect"] = "valid") -> Tensor:
     """SSIM index map with a 3x3 box window (monodepth), not the loss.
 
-    ``SSIM = (2μxμy + C1)(2σxy + C2) / ((μx² + μy² + C1)(σx² + σy² + C2))`` with local means from 3x3
-    average pooling at stride 1, ``σ² = E[x²] - μ²``, ``σxy = E[xy] - μxμy``, ``C1 = 0.01²``,
-    ``C2 = 0.03²`` (images in [0, 1]).
+    ``SSIM = (2μxμy + C1)(2σxy + C2) / ((μx² + μy² + C1)(σx² + σy² + C2))`` with local means over 3x3
+    windows at stride 1 (`box_mean3x3`, monodepth's average pooling), ``σ² = E[x²] - μ²``,
+    ``σxy = E[xy] - μxμy``, ``C1 = 0.01²``, ``C2 = 0.03²`` (images in [0, 1]).
 
     Args:
         x, y: ``B,C,H,W`` images.
@@ -68,14 +82,10 @@ def ssim(x: Tensor, y: Tensor, padding: Literal["valid", "reflect"] = "valid") -
     """
     x = _pad(x, padding)
     y = _pad(y, padding)
-
-    def pool(t: Tensor) -> Tensor:
-        return F.avg_pool2d(t, kernel_size=3, stride=1)
-
-    mu_x, mu_y = pool(x), pool(y)
-    var_x = pool(x * x) - mu_x * mu_x
-    var_y = pool(y * y) - mu_y * mu_y
-    cov_xy = pool(x * y) - mu_x * mu_y
+    mu_x, mu_y = box_mean3x3(x), box_mean3x3(y)
+    var_x = box_mean3x3(x * x) - mu_x * mu_x
+    var_y = box_mean3x3(y * y) - mu_y * mu_y
+    cov_xy = box_mean3x3(x * y) - mu_x * mu_y
     num = (2 * mu_x * mu_y + SSIM_C1) * (2 * cov_xy + SSIM_C2)
     den = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (var_x + var_y + SSIM_C2)
     return num / den

@@ -102,7 +102,14 @@ def schedule_milestones(total_steps: int, fractions: list[float]) -> list[int]:
 
 
 class _LossFunctions:
-    """The loss functions the training step calls, ``torch.compile``-d when ``speed.compile_losses``."""
+    """The elementwise-heavy loss functions of the training step, ``torch.compile``-d with
+    ``speed.compile_losses``.
+
+    The warps (``warp_horizontal``, and through it ``lr_consistency_loss``) stay eager: inductor
+    decomposes ``grid_sample`` into gathers and falls back to the eager backward, which made them
+    slower compiled (``warp_horizontal → compiled`` in the ``train.prototypes`` of
+    ``benchmarks/results.json``: 0.6x; the left-right term 3.6 vs 3.1 ms at ``8,1,64,128``).
+    """
 
     def __init__(self, speed: SpeedConfig) -> None:
         def build(fn: Any) -> Any:
@@ -113,8 +120,6 @@ class _LossFunctions:
 
         self.appearance = build(appearance_loss)
         self.smoothness = build(smoothness_loss)
-        self.lr_consistency = build(lr_consistency_loss)
-        self.warp = build(warp_horizontal)
 
 
 class UnDEMoN(LightningModule):
@@ -231,7 +236,7 @@ class UnDEMoN(LightningModule):
             source = torch.cat((target[b:], target[:b]))  # right for the left view, left for the right
             # I'_l = warp(I_r, -d_l), I'_r = warp(I_l, +d_r) in one call.
             shift = torch.cat((-d_l, d_r))
-            estimate = self._losses.warp(source, shift)
+            estimate = warp_horizontal(source, shift)
             mask = in_view_mask(shift.detach()) if lc.mask_out_of_view else None
             ap_s = self._appearance(target, estimate, mask=mask)
             ap1 = ap1 + 2.0 * ap_s
@@ -239,7 +244,7 @@ class UnDEMoN(LightningModule):
                 bis_finest, recon_bis = estimate, ap_s
             smooth = self._losses.smoothness(torch.cat((d_l, d_r)), target, lc.charb_alpha, lc.charb_eps)
             ds = ds + smoothness_weight(s, lc.lambda_ds) * 2.0 * smooth
-            lr = lr + self._losses.lr_consistency(d_l, d_r)
+            lr = lr + lr_consistency_loss(d_l, d_r)
         total = lc.lambda_ap1 * ap1 + ds + lc.lambda_lr * lr
         logs: dict[str, Tensor] = {
             "L1ap": (lc.lambda_ap1 * ap1).detach(),
