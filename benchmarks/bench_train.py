@@ -12,9 +12,10 @@ What is measured (``train`` section of ``benchmarks/results.json``):
   is the step alone; the loader is measured by ``bench_loader.py`` (and ``loader=real`` here runs the
   same loop with the real DataLoader to show the end-to-end effect).
 * **bare**: the same nets' forward + backward with a trivial loss (sum of the output means), on inputs
-  of the same shapes (DispNet ``B,3,H,W``, DISNet ``2B,4,H,W``, PoseNet ``B,3n,H,W``), timed inside the
-  same process right after every full step (a callback), so each full/bare pair sees the same machine
-  load. ``optimizer``: one Adam step over parameters of the same shapes, timed the same way.
+  of the same shapes (DispNet ``B,3,H,W``, DISNet ``2B,4,H,W`` with DispNet's disparity as its 4th
+  channel, as in the model, PoseNet ``B,3n,H,W``), timed inside the same process right after every
+  full step (a callback), so each full/bare pair sees the same machine load. ``optimizer``: one Adam
+  step over parameters of the same shapes, timed the same way.
 * ``overhead = median(full) / median(bare)`` — the issue's "full step ≤ 1.25x bare forward+backward".
   ``overhead_vs_bare_plus_adam`` also counts the optimizer step as unavoidable work.
 
@@ -120,24 +121,29 @@ class RepeatBatch:
 
 
 def bare_inputs(model: Any, batch: dict[str, Any]) -> dict[str, Any]:
-    """Inputs of the nets' bare forward, shaped as in ``UnDEMoN.compute_losses``."""
+    """Inputs of the nets' bare forward, shaped as in ``UnDEMoN.compute_losses``: DispNet's left image,
+    DISNet's images (``[right; left]``, its disparity channel comes from DispNet in `bare_step`) and
+    PoseNet's snippet."""
     import torch
 
     left, right = batch["left"], batch["right"]
     inputs: dict[str, Any] = {"dispnet": left}
     if model.has_disnet:
-        disp = torch.full_like(left[:, :1], 0.03)
-        inputs["disnet"] = torch.cat((torch.cat((right, disp), 1), torch.cat((left, disp), 1)))
+        inputs["disnet"] = torch.cat((right, left))
     if model.has_posenet:
         inputs["posenet"] = torch.cat((left, batch["sources"].flatten(1, 2)), dim=1)
     return inputs
 
 
 def bare_step(model: Any, inputs: dict[str, Any], autocast_dtype: Any = None) -> None:
-    """Forward + backward of every net with a trivial loss, then drop the gradients.
+    """Forward + backward of every net with a trivial loss (the sum of the output means), then drop the
+    gradients.
 
-    ``autocast_dtype`` (e.g. ``torch.bfloat16``) runs the forward under autocast, as the Trainer's
-    ``bf16-mixed`` precision does for the full step, so the two stay comparable.
+    The nets are wired as in the model: DISNet's disparity channel is DispNet's finest ``[d_l; d_r]``,
+    so the backward runs through DISNet's input into DispNet as the full step's does; that is network
+    work, not loss overhead. ``autocast_dtype`` (e.g. ``torch.bfloat16``) runs the forward under
+    autocast, as the Trainer's ``bf16-mixed`` precision does for the full step, so the two stay
+    comparable.
     """
     import contextlib
 
@@ -150,11 +156,14 @@ def bare_step(model: Any, inputs: dict[str, Any], autocast_dtype: Any = None) ->
         else contextlib.nullcontext()
     )
     with torch.enable_grad(), autocast:
-        loss = 0.0
-        for name, net in model.nets().items():
-            out = net(inputs[name])
-            outs = out if isinstance(out, (tuple, list)) else (out,)
-            loss = loss + sum(o.float().mean() for o in outs)
+        outputs = list(model.dispnet(inputs["dispnet"]))
+        if model.has_disnet:
+            d0 = outputs[0].to(inputs["disnet"].dtype)
+            disp = torch.cat((d0[:, 0:1], d0[:, 1:2]))  # d_l with the right image, d_r with the left
+            outputs += model.disnet(torch.cat((inputs["disnet"], disp), 1))
+        if model.has_posenet:
+            outputs.append(model.posenet(inputs["posenet"]))
+        loss = sum(o.float().mean() for o in outputs)
         loss.backward()  # type: ignore[union-attr]
     for p in model.parameters():
         p.grad = None
@@ -221,7 +230,8 @@ def train_case(
     model_cfg.speed.channels_last = channels_last
     model_cfg.speed.compile_nets = compile_nets
     model_cfg.speed.compile_losses = compile_losses
-    model_cfg.optim.fused = fused_adam
+    if fused_adam is not None:  # None: the recipe's own setting
+        model_cfg.optim.fused = fused_adam
     batch = first_batch(data_cfg)
     rss_data = bc.peak_rss_mb()
     model = UnDEMoN(model=model_cfg, height=height, width=width, num_frames=data_cfg.num_frames)
@@ -347,7 +357,7 @@ def train_case(
         "accelerator": accelerator,
         "compile": compile_nets,
         "compile_losses": compile_losses,
-        "fused_adam": fused_adam,
+        "fused_adam": model_cfg.optim.fused,
         "pooled_ssim_patch": pooled_ssim_patch,
         "device": torch.cuda.get_device_name(0) if on_gpu else bc.cpu_model(),
         "gpu_peak_mb_bare": gpu_bare,
@@ -506,13 +516,12 @@ def prototype_case(
 # -------------------------------------------------------------------------------------------- run
 #: Switches measured on the full model at the default size: case suffix -> train_case keyword arguments.
 VARIANTS: dict[str, dict[str, Any]] = {
-    "avg_pool_ssim": {"pooled_ssim_patch": True},
     "bf16-mixed": {"precision": "bf16-mixed"},
     "channels_last": {"channels_last": True},
     "compile_losses": {"compile_losses": True},
-    "fused_adam": {"fused_adam": True},
-    "compile_losses+fused_adam": {"compile_losses": True, "fused_adam": True},
-    "compile_all+fused_adam": {"compile_losses": True, "compile_nets": True, "fused_adam": True},
+    "compile_all": {"compile_losses": True, "compile_nets": True},
+    "unfused_adam": {"fused_adam": False},
+    "avg_pool_ssim": {"pooled_ssim_patch": True},
     "real_loader": {"loader": "real"},
 }
 

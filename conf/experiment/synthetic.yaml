@@ -18,6 +18,8 @@
 # - bf16 autocast where the CPU has native bf16 units (AMX / AVX512-BF16): the step is ~1.6x faster;
 #   fp32 elsewhere (${undemon_cpu_precision:}). The losses stay in fp32.
 # - Decoded images cached in memory (data.cache_mb): after the first epoch no PNG is decoded again.
+# - Fused Adam (model.optim.fused): one kernel per update instead of per-parameter loops, the same
+#   update to float rounding; 25-55 ms instead of 200-230 ms per step on 2 cores (benchmarks/README.md).
 # - Validation/test against the world's exact camera depth (data.gt_source=dense, the role KITTI's
 #   annotated depth maps play for real data) rather than the Velodyne protocol, whose LiDAR-x depth is
 #   0.27 m further than any camera can see (abs rel 0.03 for a perfect prediction) and which covers only
@@ -49,6 +51,7 @@ model:
     mask_out_of_view: true
   optim:
     lr: 1.0e-3
+    fused: true
 
 trainer:
   precision: ${undemon_cpu_precision:}
