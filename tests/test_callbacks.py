@@ -301,10 +301,21 @@ def test_metric_table_skips_a_row_with_missing_metrics(tmp_path: Path) -> None:
     assert not list(tmp_path.iterdir())
 
 
-def test_callback_configs_compose_and_instantiate(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("mode", "monitor", "expected_name"),
+    [
+        ("raw", "val/abs_rel", "step_0000040-abs_rel_0.1235.ckpt"),
+        ("odometry", "val/ate_aligned", "step_0000040-ate_aligned_0.1235.ckpt"),
+    ],
+)
+def test_callback_configs_compose_and_instantiate(
+    tmp_path: Path, mode: str, monitor: str, expected_name: str
+) -> None:
+    import undemon.config  # noqa: F401  (registers the resolvers)
+
     conf = Path(__file__).resolve().parents[1] / "conf"
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
-        cfg = compose(overrides=["+callbacks=default", f"+paths.output_dir={tmp_path}"])
+        cfg = compose(overrides=["+callbacks=default", f"+paths.output_dir={tmp_path}", f"+data.mode={mode}"])
         empty = compose(overrides=["+callbacks=none"])
     built = {name: instantiate(node) for name, node in cfg.callbacks.items()}
     assert {name: type(cb) for name, cb in built.items()} == {
@@ -316,9 +327,10 @@ def test_callback_configs_compose_and_instantiate(tmp_path: Path) -> None:
         "metric_table": MetricTable,
     }
     ckpt = built["model_checkpoint"]
-    assert (ckpt.monitor, ckpt.mode, ckpt.save_top_k, ckpt.save_last) == ("val/abs_rel", "min", 1, True)
-    name = ckpt.format_checkpoint_name({"step": torch.tensor(40), "val/abs_rel": torch.tensor(0.12345)})
-    assert name == str(tmp_path / "checkpoints" / "step_0000040-abs_rel_0.1235.ckpt")
+    # The checkpoint ranks by the metric the data mode's validation logs (odometry: poses, no depth).
+    assert (ckpt.monitor, ckpt.mode, ckpt.save_top_k, ckpt.save_last) == (monitor, "min", 1, True)
+    name = ckpt.format_checkpoint_name({"step": torch.tensor(40), monitor: torch.tensor(0.12345)})
+    assert name == str(tmp_path / "checkpoints" / expected_name)
     assert built["metric_table"].output_dir == tmp_path
     assert built["reconstruction_curves"].layout() == ReconstructionCurves().layout()
     assert not empty.get("callbacks")

@@ -14,7 +14,14 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from undemon.data.kitti import load_raw_calib, parse_split_file, read_poses, read_uint16_png
+from undemon.data.kitti import (
+    load_raw_calib,
+    parse_split_file,
+    read_poses,
+    read_uint16_png,
+    source_offsets,
+    target_position,
+)
 from undemon.errors import ConfigError, DataError
 from undemon.eval.published import markdown_table, published_rows
 from undemon.eval.runner import EvalSettings, evaluate, run_from_config
@@ -42,20 +49,21 @@ class DisparityOracle(nn.Module):
 
 
 class PoseOracle(nn.Module):
-    """A 3-frame "PoseNet" returning the exact ``T_{target→source}`` of consecutive windows (t-1, t+1)."""
+    """A "PoseNet" returning the exact ``T_{target→source}`` of consecutive windows: sources (t-1, t+1)
+    with 3 frames, (t+1) with 2, the windows' targets being frames 1, 2, … (3 frames) or 0, 1, … (2)."""
 
-    num_frames = 3
-
-    def __init__(self, poses: np.ndarray) -> None:
+    def __init__(self, poses: np.ndarray, num_frames: int = 3) -> None:
         super().__init__()
         self.poses = torch.as_tensor(poses, dtype=torch.float64)
-        self.next_target = 1
+        self.num_frames = num_frames
+        self.offsets = source_offsets(num_frames)
+        self.next_target = target_position(num_frames)
 
     def forward(self, x: Tensor) -> Tensor:
         out = []
         for _ in range(x.shape[0]):
             t = self.next_target
-            rel = [torch.linalg.solve(self.poses[s], self.poses[t]) for s in (t - 1, t + 1)]
+            rel = [torch.linalg.solve(self.poses[t + o], self.poses[t]) for o in self.offsets]
             out.append(mat_to_pose_vec(torch.stack(rel)))
             self.next_target += 1
         return torch.stack(out).float()
@@ -159,15 +167,23 @@ def test_gt_disparity_through_the_stereo_evaluation(tiny_dataset: Path, tmp_path
     assert report["counts"] == {"num_images": len(disparities), "num_skipped": 0}
 
 
-@pytest.mark.parametrize("snippet_length", [3, 5])
+@pytest.mark.parametrize(("num_frames", "snippet_length"), [(3, 3), (3, 5), (2, 2), (2, 3)])
 def test_gt_poses_through_the_odometry_evaluation(
-    tiny_dataset: Path, tmp_path: Path, snippet_length: int
+    tiny_dataset: Path, tmp_path: Path, num_frames: int, snippet_length: int
 ) -> None:
+    """Exact poses give zero error and the GT trajectory, for 3-frame (target in the middle) and 2-frame
+    (target first) PoseNets, snippets of the window's length (one pass each) or chained."""
     root = tiny_dataset / "odometry"
     poses = read_poses(root / "poses" / "09.txt")
     settings = EvalSettings(protocol="odometry", snippet_length=snippet_length, batch_size=2)
     report = evaluate(
-        None, root, root / "test_files_09.txt", settings, tmp_path, posenet=PoseOracle(poses), size=MODEL_SIZE
+        None,
+        root,
+        root / "test_files_09.txt",
+        settings,
+        tmp_path,
+        posenet=PoseOracle(poses, num_frames),
+        size=MODEL_SIZE,
     )
     metrics = report["metrics"]
     assert metrics["ate_aligned"] < 1e-5 and metrics["ate_metric"] < 1e-5 and metrics["re"] < 1e-5

@@ -363,7 +363,7 @@ def test_post_processed_validation_uses_the_flip_averaged_disparity(monkeypatch:
     gt = torch.rand(2, H, W) * 20 + 5
     batch.update(gt_depth=list(gt), gt_focal=torch.full((2,), 0.58 * W))
     with torch.no_grad():
-        model._eval_step(batch, "val", model.val_depth)
+        model._eval_step(batch, "val")
         disp = model.dispnet(batch["left"])[0][:, 0]
         flipped = model.dispnet(batch["left"].flip(-1))[0][:, 0]
     got = model.val_depth.compute()["abs_rel"]
@@ -390,3 +390,32 @@ def test_out_of_view_mask_leaves_the_left_strip_out_of_l1ap() -> None:
         losses[masked] = (clean, model.compute_losses(batch)[1]["L1ap"])
     assert not torch.allclose(*losses[False])
     torch.testing.assert_close(*losses[True])
+
+
+def test_validation_on_odometry_batches_logs_the_snippet_pose_errors(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A batch with ``gt_poses`` (odometry data, no depth GT) gives val/ate_*, val/re, no depth metrics;
+    exact PoseNet outputs give zero error, perturbed ones do not."""
+    from undemon.geometry import mat_to_pose_vec, pose_vec_to_mat
+
+    torch.manual_seed(0)
+    model = make_model().eval()
+    logged: dict[str, torch.Tensor] = {}
+    monkeypatch.setattr(model, "log_dict", lambda values, **kwargs: logged.update(values))
+    batch = make_batch(b=3)
+    true_vecs = 0.05 * torch.randn(3, 2, 6)  # T_{t→t-1}, T_{t→t+1}: source_offsets(3) order
+    batch["gt_poses"] = pose_vec_to_mat(true_vecs.reshape(6, 6)).reshape(3, 2, 4, 4)
+
+    for predicted, exact in ((true_vecs, True), (true_vecs + 0.02, False)):
+        monkeypatch.setattr(model.posenet, "forward", lambda x, p=predicted: p.clone())
+        logged.clear()
+        with torch.no_grad():
+            model._eval_step(batch, "val")
+        model.on_validation_epoch_end()
+        assert "val/abs_rel" not in logged and "val/recon_bis" in logged
+        errors = [float(logged[f"val/{k}"]) for k in ("ate_aligned", "ate_metric", "re")]
+        if exact:
+            assert max(errors) < 1e-6
+        else:
+            assert min(errors) > 1e-4
+    # The round trip the test relies on.
+    torch.testing.assert_close(mat_to_pose_vec(batch["gt_poses"].reshape(6, 4, 4)), true_vecs.reshape(6, 6))

@@ -164,3 +164,25 @@ def test_multirun_gives_every_job_its_own_run_dir(tiny_dataset: Path, tmp_path: 
     assert proc.returncode == 0, proc.stderr[-3000:]
     for job, model in (("0", "d"), ("1", "d_dis")):
         check_outputs(sweep / job, model)
+
+
+def test_training_on_odometry_data_validates_and_tests_the_poses(
+    compose_train, tiny_dataset: Path, tmp_path: Path
+) -> None:
+    """data.mode=odometry: validation and test report snippet pose errors (no depth GT, no depth
+    baseline) and the best checkpoint is ranked by val/ate_aligned."""
+    split = tmp_path / "odom_split.txt"
+    split.write_text("9 1 l\n9 2 l\n9 3 l\n")  # frames with both neighbours in the 5-frame sequence
+    cfg = compose_train(
+        *smoke_overrides(tiny_dataset, steps=2),
+        "data.mode=odometry",
+        f"data.train_split={split}",
+        f"data.val_split={split}",
+        f"data.test_split={split}",
+    )
+    result = run(cfg)
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert {"ate_aligned", "ate_metric", "re", "ate_aligned_std"} <= set(metrics["test"])
+    assert not set(METRIC_NAMES) & set(metrics["test"]) and metrics["baseline"] == {}
+    assert metrics["test"]["ate_metric"] > 0
+    assert "ate_aligned_" in Path(result["best_ckpt"]).name

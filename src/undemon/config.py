@@ -267,7 +267,7 @@ class TrainConfig:
     #: Weights to test: ``best`` (the checkpoint callback's best, falling back to the current weights)
     #: or ``last`` (the weights at the end of training).
     test_ckpt: str = "best"
-    #: Add the "train set mean" baseline row (per-pixel mean of the training ground truth).
+    #: Add the "train set mean" baseline row (per-pixel mean of the training ground truth; depth data only).
     baseline: bool = True
     #: ``torch.set_num_threads`` for the training process (``null`` = PyTorch's default, one per core).
     num_threads: int | None = None
@@ -294,15 +294,35 @@ def cpu_precision() -> str:
     return "bf16-mixed" if native else "32-true"
 
 
+#: The validation metric that ranks checkpoints, by ``data.mode``: odometry data has GT poses, not depth.
+VAL_MONITORS: dict[str, str] = {"odometry": "val/ate_aligned"}
+DEFAULT_VAL_MONITOR = "val/abs_rel"
+
+
+def val_monitor(mode: str) -> str:
+    """``callbacks.model_checkpoint.monitor`` for a data mode (``${undemon_val_monitor:${data.mode}}``)."""
+    return VAL_MONITORS.get(mode, DEFAULT_VAL_MONITOR)
+
+
+def checkpoint_filename(mode: str) -> str:
+    """Checkpoint file name template naming the monitored metric, e.g. ``step_0000400-abs_rel_0.1666``
+    (``${undemon_checkpoint_filename:${data.mode}}``; the key is spelled out because it has a "/")."""
+    key = val_monitor(mode)
+    return f"step_{{step:07d}}-{key.split('/')[-1]}_{{{key}:.4f}}"
+
+
 def register_configs() -> None:
-    """Store the schemas in Hydra's ConfigStore and register the ``undemon_run_dir`` and
-    ``undemon_cpu_precision`` resolvers (idempotent)."""
+    """Store the schemas in Hydra's ConfigStore and register the ``undemon_*`` resolvers (idempotent)."""
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     if not OmegaConf.has_resolver("undemon_run_dir"):
         OmegaConf.register_new_resolver("undemon_run_dir", _run_dir)
     if not OmegaConf.has_resolver("undemon_cpu_precision"):
         OmegaConf.register_new_resolver("undemon_cpu_precision", cpu_precision)
+    if not OmegaConf.has_resolver("undemon_val_monitor"):
+        OmegaConf.register_new_resolver("undemon_val_monitor", val_monitor)
+    if not OmegaConf.has_resolver("undemon_checkpoint_filename"):
+        OmegaConf.register_new_resolver("undemon_checkpoint_filename", checkpoint_filename)
 
 
 register_configs()

@@ -55,6 +55,7 @@ from undemon.config import (
 )
 from undemon.errors import UndemonError
 from undemon.eval.depth import DepthMetrics, disparity_to_depth_at_gt, post_process_disparity
+from undemon.eval.pose import PoseMetrics, window_from_sources, window_snippet
 from undemon.geometry import (
     disp_to_depth,
     image_pyramid,
@@ -185,6 +186,9 @@ class UnDEMoN(LightningModule):
         }
         self.val_depth = DepthMetrics(**metric_args)
         self.test_depth = DepthMetrics(**metric_args)
+        # Odometry data carries GT poses instead of depth: snippet ATE/RE of PoseNet's windows.
+        self.val_pose = PoseMetrics()
+        self.test_pose = PoseMetrics()
         self._nonfinite_in_row = 0
 
     # ------------------------------------------------------------------------------------- nets
@@ -376,27 +380,19 @@ class UnDEMoN(LightningModule):
             dis = self.disnet(dis_in)[0]
         return bis, dis
 
-    def _eval_step(self, batch: Mapping[str, Any], stage: str, metric: DepthMetrics) -> None:
+    def _eval_step(self, batch: Mapping[str, Any], stage: str) -> None:
         # Always in float32, whatever the trainer's precision: validation and test then give the numbers
         # eval.py gives for the same checkpoint (bf16 disparities differ by ~0.4 %).
         with torch.autocast(batch["left"].device.type, enabled=False):
-            self._eval_step_fp32(batch, stage, metric)
+            self._eval_step_fp32(batch, stage)
 
-    def _eval_step_fp32(self, batch: Mapping[str, Any], stage: str, metric: DepthMetrics) -> None:
+    def _eval_step_fp32(self, batch: Mapping[str, Any], stage: str) -> None:
         left, right = batch["left"], batch["right"]
         d0 = self.dispnet(left)[0]
-        disp = d0[:, 0]
-        if self.cfg.metrics.post_process:
-            # The flipped image's *left* disparity, flipped back inside post_process_disparity.
-            disp = post_process_disparity(disp, self.dispnet(left.flip(-1))[0][:, 0])
-        preds = []
-        for i, gt in enumerate(batch["gt_depth"]):
-            preds.append(
-                disparity_to_depth_at_gt(
-                    disp[i], tuple(gt.shape[-2:]), batch["gt_focal"][i], batch["baseline"][i]
-                )
-            )
-        metric.update(preds, list(batch["gt_depth"]))
+        if "gt_depth" in batch:
+            self._update_depth_metrics(batch, d0, getattr(self, f"{stage}_depth"))
+        if "gt_poses" in batch and self.has_posenet:
+            self._update_pose_metrics(batch, getattr(self, f"{stage}_pose"))
         bis, dis = self._stereo_reconstructions(left, right, d0)
         target = torch.cat((left, right))
         curves = {f"{stage}/recon_bis": self._appearance(target, bis)}
@@ -405,24 +401,54 @@ class UnDEMoN(LightningModule):
             curves[f"{stage}/recon_combined"] = self._appearance(target, 0.5 * (bis + dis))
         self.log_dict(curves, on_step=False, on_epoch=True, sync_dist=True, batch_size=left.shape[0])
 
-    def _log_depth_metrics(self, stage: str, metric: DepthMetrics) -> None:
+    def _update_depth_metrics(self, batch: Mapping[str, Any], d0: Tensor, metric: DepthMetrics) -> None:
+        disp = d0[:, 0]
+        if self.cfg.metrics.post_process:
+            # The flipped image's *left* disparity, flipped back inside post_process_disparity.
+            disp = post_process_disparity(disp, self.dispnet(batch["left"].flip(-1))[0][:, 0])
+        preds = []
+        for i, gt in enumerate(batch["gt_depth"]):
+            preds.append(
+                disparity_to_depth_at_gt(
+                    disp[i], tuple(gt.shape[-2:]), batch["gt_focal"][i], batch["baseline"][i]
+                )
+            )
+        metric.update(preds, list(batch["gt_depth"]))
+
+    def _update_pose_metrics(self, batch: Mapping[str, Any], metric: PoseMetrics) -> None:
+        """Each sample's window as one snippet (eval.py's odometry protocol with ``snippet_length`` =
+        the window length): PoseNet's ``T_{t→source}`` against ``gt_poses`` (``B,S,4,4``)."""
+        left, sources = batch["left"], batch["sources"]
+        b, n_src = sources.shape[:2]
+        snippet = torch.cat((left, sources.flatten(1, 2)), dim=1)
+        pred = pose_vec_to_mat(self.posenet(snippet).double().reshape(b * n_src, 6)).reshape(b, n_src, 4, 4)
+        num_frames = n_src + 1
+        metric.update(
+            window_snippet(window_from_sources(batch["gt_poses"], num_frames)),
+            window_snippet(window_from_sources(pred, num_frames)),
+        )
+
+    def _log_eval_metrics(self, stage: str) -> None:
         # compute() reduces the metric states across DDP ranks; the values are then identical on every
-        # rank, so logging them needs no further sync.
-        values = metric.compute()
-        self.log_dict({f"{stage}/{k}": v for k, v in values.items()}, sync_dist=False)
-        metric.reset()
+        # rank, so logging them needs no further sync. A metric without updates (depth metrics on
+        # odometry data, pose metrics on depth data) is not logged.
+        for metric in (getattr(self, f"{stage}_depth"), getattr(self, f"{stage}_pose")):
+            if metric.update_called:
+                values = metric.compute()
+                self.log_dict({f"{stage}/{k}": v for k, v in values.items()}, sync_dist=False)
+            metric.reset()
 
     def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
-        self._eval_step(batch, "val", self.val_depth)
+        self._eval_step(batch, "val")
 
     def on_validation_epoch_end(self) -> None:
-        self._log_depth_metrics("val", self.val_depth)
+        self._log_eval_metrics("val")
 
     def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
-        self._eval_step(batch, "test", self.test_depth)
+        self._eval_step(batch, "test")
 
     def on_test_epoch_end(self) -> None:
-        self._log_depth_metrics("test", self.test_depth)
+        self._log_eval_metrics("test")
 
     def predict_step(self, batch: Mapping[str, Any] | Tensor, batch_idx: int = 0) -> dict[str, Tensor]:
         """Finest left disparity and metric depth; uses the batch's ``K``/``baseline`` if present,

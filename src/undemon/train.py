@@ -39,6 +39,7 @@ from undemon.config import ModelConfig, dataclass_to_dict, to_dataclass, validat
 from undemon.data.datamodule import DataConfig, KittiDataModule
 from undemon.errors import ConfigError
 from undemon.eval.depth import METRIC_NAMES, DepthMetrics, resize_mean_depth, train_set_mean_depth
+from undemon.eval.pose import POSE_METRIC_NAMES
 from undemon.io import atomic_write_text
 from undemon.model import UnDEMoN
 from undemon.resilience import AtomicCheckpointIO, RNGStateCallback
@@ -261,9 +262,14 @@ def write_json_atomic(path: Path, payload: Mapping[str, Any]) -> None:
     atomic_write_text(path, json.dumps(payload, indent=2, sort_keys=False) + "\n")
 
 
+#: Pose metrics of odometry validation/test (means and stds over snippets), after the depth metrics.
+POSE_LOG_NAMES: tuple[str, ...] = tuple(n + s for n in POSE_METRIC_NAMES for s in ("", "_std"))
+
+
 def _stage_metrics(callback_metrics: Mapping[str, Any], stage: str) -> dict[str, float]:
+    """The stage's logged depth metrics (raw, stereo2015 data) or pose metrics (odometry data)."""
     out = {}
-    for name in METRIC_NAMES:
+    for name in (*METRIC_NAMES, *POSE_LOG_NAMES):
         value = callback_metrics.get(f"{stage}/{name}")
         if value is not None:
             out[name] = finite_or_none(float(value))
@@ -293,9 +299,14 @@ def _report(result: Mapping[str, Any], tb_dir: str | None) -> None:
         rows[f"UnDEMoN ({result['model']})"] = result["test"]
     if result.get("baseline"):
         rows["train set mean"] = result["baseline"]
-    if rows:
-        console.print(format_table(rows))
     test, base = result.get("test") or {}, result.get("baseline") or {}
+    if rows and any(name in test for name in METRIC_NAMES):
+        console.print(format_table(rows))
+    if "ate_aligned" in test:
+        console.print(
+            f"snippet pose error: ATE {test['ate_aligned']:.4f} (scale-aligned), "
+            f"{test['ate_metric']:.4f} m (metric), RE {test['re']:.4f} rad"
+        )
     if "abs_rel" in test and base.get("abs_rel"):
         console.print(
             f"abs rel: model {test['abs_rel']:.4f} vs train-set mean {base['abs_rel']:.4f} "
@@ -391,7 +402,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         result["tested_ckpt"] = ckpt_path or "final weights"
         trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
         result["test"] = _stage_metrics(trainer.callback_metrics, "test")
-        if cfg.baseline and trainer.is_global_zero:
+        # The train-set-mean row is a depth baseline: odometry data has no depth to average.
+        if cfg.baseline and trainer.is_global_zero and datamodule.config.mode != "odometry":
             result["baseline"] = compute_baseline(datamodule, model.cfg.metrics)
     result["seconds"] = round(time.perf_counter() - start, 2)
     result["machine"] = usage_start.since()

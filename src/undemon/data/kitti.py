@@ -550,6 +550,12 @@ def source_offsets(num_frames: int) -> tuple[int, ...]:
     raise ValueError(f"num_frames must be 1, 2 or odd, got {num_frames}")
 
 
+def target_position(num_frames: int) -> int:
+    """Position of the target in its window of ``num_frames`` frames in time order (2: 0, 3: 1, 5: 2),
+    i.e. the number of sources before it in :func:`source_offsets`."""
+    return -min(0, *source_offsets(num_frames))
+
+
 class ImageCache:
     """Decoded, resized images by path, least recently used first out, up to ``limit_mb`` (0 = off).
 

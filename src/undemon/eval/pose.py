@@ -28,6 +28,7 @@ import torch
 from PIL import Image, ImageDraw
 from torch import Tensor
 
+from undemon.data.kitti import source_offsets, target_position
 from undemon.eval.depth import PerImageMetric
 from undemon.io import atomic_open, atomic_write_text
 
@@ -111,17 +112,33 @@ def all_snippets(poses: ArrayLike, length: int) -> Tensor:
 
 
 def window_snippet(to_frame: ArrayLike) -> Tensor:
-    """Poses ``[n, 4, 4]`` of a window's frames in its first frame, from one PoseNet pass.
+    """Poses ``[..., n, 4, 4]`` of a window's frames in its first frame, from one PoseNet pass.
 
     Args:
-        to_frame: ``[n, 4, 4]``, entry i = ``T_{target→frame i}`` (points in target coordinates to frame i's)
-            for the window's frames in time order, the identity at the target.
+        to_frame: ``[..., n, 4, 4]`` (leading batch dimensions allowed), entry i = ``T_{target→frame i}``
+            (points in target coordinates to frame i's) for the window's frames in time order, the
+            identity at the target.
 
     Frame i's pose in target coordinates is ``inv(T_{target→i})``, so in the first frame it is
     ``T_{target→0}·inv(T_{target→i})`` (SfMLearner's ``first_pose·inv(this_pose)``).
     """
     t = _f64(to_frame)
-    return t[0] @ torch.linalg.inv(t)
+    return t[..., :1, :, :] @ torch.linalg.inv(t)
+
+
+def window_from_sources(to_sources: ArrayLike, num_frames: int) -> Tensor:
+    """``[B, n, 4, 4]`` windows in time order for :func:`window_snippet`, from ``to_sources``
+    ``[B, n-1, 4, 4]`` = ``T_{target→source_i}`` in :func:`~undemon.data.kitti.source_offsets` order
+    (PoseNet's output order, and the dataset's ``gt_poses``), with the identity at the target."""
+    t = _f64(to_sources)
+    offsets = source_offsets(num_frames)
+    if t.dim() != 4 or t.shape[1] != len(offsets) or t.shape[-2:] != (4, 4):
+        raise ValueError(f"expected [B, {len(offsets)}, 4, 4] for {num_frames} frames, got {tuple(t.shape)}")
+    target = target_position(num_frames)
+    window = torch.eye(4, dtype=torch.float64).repeat(t.shape[0], num_frames, 1, 1)
+    for j, offset in enumerate(offsets):
+        window[:, target + offset] = t[:, j]
+    return window
 
 
 def steps_from_windows(windows: Sequence[ArrayLike], target_index: int) -> Tensor:

@@ -46,6 +46,7 @@ from undemon.data.kitti import (
     read_poses,
     resolve_image,
     source_offsets,
+    target_position,
 )
 from undemon.errors import ConfigError, DataError
 from undemon.eval.depth import (
@@ -67,6 +68,7 @@ from undemon.eval.pose import (
     plot_trajectory_png,
     snippet_poses,
     steps_from_windows,
+    window_from_sources,
     window_snippet,
     write_kitti_trajectory,
     write_tum_trajectory,
@@ -264,18 +266,14 @@ def predict_windows(posenet: nn.Module, windows: OdometryWindows, settings: Eval
     device = _device(settings.device)
     posenet = posenet.to(device).eval()
     offsets = source_offsets(windows.n)
-    target = -min(offsets)
+    target = target_position(windows.n)
     out: list[Tensor] = []
     loader = DataLoader(windows, batch_size=settings.batch_size, num_workers=settings.num_workers)
     for batch in loader:
         images = batch["images"].to(device)  # B, n, 3, H, W
         inputs = torch.cat([images[:, target]] + [images[:, target + o] for o in offsets], dim=1)
         mats = pose_vec_to_mat(posenet(inputs).double()).cpu()  # B, n-1, 4, 4
-        for b in range(mats.shape[0]):
-            to_frame = torch.eye(4, dtype=torch.float64).repeat(windows.n, 1, 1)
-            for j, o in enumerate(offsets):
-                to_frame[target + o] = mats[b, j]
-            out.append(to_frame)
+        out += list(window_from_sources(mats, windows.n))
     return out
 
 
@@ -472,7 +470,7 @@ def _eval_stereo(dispnet: nn.Module, job: _Job) -> _Result:
 def _eval_odometry(posenet: nn.Module, job: _Job) -> _Result:
     settings, length = job.settings, job.settings.snippet_length
     num_frames = int(cast(int, posenet.num_frames))
-    target = -min(source_offsets(num_frames))
+    target = target_position(num_frames)
     metric = PoseMetrics(keep_per_image=True)
     snippet_info: list[dict[str, Any]] = []
     metric_row: dict[str, Any] = {"method": f"{settings.method} (metric)", "supervision": "MS"}
