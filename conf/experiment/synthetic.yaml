@@ -25,9 +25,10 @@
 #   0.27 m further than any camera can see (abs rel 0.03 for a perfect prediction) and which covers only
 #   the rows below the top beam. eval.py gives the LiDAR protocol figures for the same checkpoint.
 # - 400 steps, validation at 200 and 400: measured end to end (`python train.py` on an empty data dir,
-#   2026-12-12, 2-core VM with 5 % of its CPU stolen by the hypervisor) 581 s including 57 s of data
-#   generation; test abs rel 0.1666 vs 0.2667 for the train-set mean (ratio 0.625). 500 steps gave
-#   0.1552 (ratio 0.582) but took 922 s with 17 % steal: too close to the 15-minute budget.
+#   2026-12-12 11:54 UTC, 2-core VM with 4 % of its CPU stolen by the hypervisor) 332 s including 43 s
+#   of data generation; test abs rel 0.1592 vs 0.2667 for the train-set mean (ratio 0.597). Before the
+#   SSIM rewrite and fused Adam the same took 581 s (ratio 0.625); 500 steps then gave ratio 0.582 in
+#   922 s under 17 % steal.
 # The loss, its weights, the lr schedule shape (halved at 3/5 and 4/5) and the nets are the paper's.
 defaults:
   - override /data: synthetic

@@ -109,7 +109,8 @@ class _LossFunctions:
     The warps (``warp_horizontal``, and through it ``lr_consistency_loss``) stay eager: inductor
     decomposes ``grid_sample`` into gathers and falls back to the eager backward, which made them
     slower compiled (``warp_horizontal → compiled`` in the ``train.prototypes`` of
-    ``benchmarks/results.json``: 0.6x; the left-right term 3.6 vs 3.1 ms at ``8,1,64,128``).
+    ``benchmarks/results.json``: 0.5x and 0.83x in two runs; the left-right term 3.6 vs 3.1 ms at
+    ``8,1,64,128``).
     """
 
     def __init__(self, speed: SpeedConfig) -> None:
