@@ -334,3 +334,14 @@ def test_callback_configs_compose_and_instantiate(
     assert built["metric_table"].output_dir == tmp_path
     assert built["reconstruction_curves"].layout() == ReconstructionCurves().layout()
     assert not empty.get("callbacks")
+
+
+def test_metric_table_tabulates_pose_errors_on_odometry_data(tmp_path: Path) -> None:
+    """Odometry validation logs pose errors and no depth metrics: those become the table's columns."""
+    pose = {"val/ate_aligned": 0.125, "val/ate_metric": 0.5, "val/re": 0.0625, "val/ate_aligned_std": 0.1}
+    MetricTable(filename="t", output_dir=tmp_path).on_validation_end(
+        _fake_trainer(tmp_path, pose, 10), pl.LightningModule()
+    )
+    lines = (tmp_path / "t.csv").read_text().splitlines()
+    assert lines == ["stage,epoch,step,ate_aligned,ate_metric,re", "val,0,10,0.125,0.5,0.0625"]
+    assert "ATE (scale-aligned)" in (tmp_path / "t.md").read_text()

@@ -33,6 +33,13 @@ from undemon.errors import DataError
 from undemon.io import atomic_write_text
 from undemon.viz import colorize, error_map, make_grid, per_sample_percentile
 
+#: ``(key, column label)`` of the snippet pose errors odometry validation/test logs (see model.py).
+POSE_TABLE_METRICS: Final[tuple[tuple[str, str], ...]] = (
+    ("ate_aligned", "ATE (scale-aligned)"),
+    ("ate_metric", "ATE (m)"),
+    ("re", "RE (rad)"),
+)
+
 RECONSTRUCTION_CURVES: Final[dict[str, list[str]]] = {
     stage: [f"{stage}/recon_bis", f"{stage}/recon_dis", f"{stage}/recon_combined"]
     for stage in ("train", "val")
@@ -275,12 +282,14 @@ def _legend(out: Mapping[str, Tensor], disp_cmap: str, error_cmap: str) -> str:
 
 
 class MetricTable(pl.Callback):
-    """After every validation (and at the end of testing) record the depth metrics as a table.
+    """After every validation (and at the end of testing) record the metrics as a table.
 
-    Reads ``<stage>/abs_rel`` … ``<stage>/a3`` from ``trainer.callback_metrics`` and
+    Reads ``<stage>/abs_rel`` … ``<stage>/a3`` from ``trainer.callback_metrics`` (or, for odometry data,
+    whose stages log pose errors and no depth metrics, ``<stage>/ate_aligned``, ``ate_metric``, ``re``) and
 
     - logs a one-row markdown table as TensorBoard text ``<stage>/metric_table`` at the global step;
-    - appends a row ``stage, epoch, step, abs_rel, …, a3`` to ``<output_dir>/<filename>.csv``;
+    - appends a row ``stage, epoch, step, abs_rel, …, a3`` (``…, ate_aligned, ate_metric, re``) to
+      ``<output_dir>/<filename>.csv``;
     - rewrites ``<output_dir>/<filename>.md`` with every row of that CSV, columns in the paper's order.
 
     It runs in ``on_validation_end`` / ``on_test_end``, not in ``on_*_epoch_end``: Lightning calls the
@@ -306,10 +315,18 @@ class MetricTable(pl.Callback):
     def on_test_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         self._record(trainer, "test")
 
-    @property
-    def columns(self) -> list[str]:
-        """CSV header."""
-        return ["stage", "epoch", "step", *(key for key, _ in DEPTH_METRICS)]
+    @staticmethod
+    def metric_set(callback_metrics: Mapping[str, Any], stage: str) -> tuple[tuple[str, str], ...]:
+        """``(key, label)`` of the metrics to tabulate: pose errors when the stage logged those and no
+        depth metrics (odometry data), else the depth metrics."""
+        if f"{stage}/abs_rel" not in callback_metrics and f"{stage}/ate_aligned" in callback_metrics:
+            return POSE_TABLE_METRICS
+        return DEPTH_METRICS
+
+    @staticmethod
+    def columns(metrics: tuple[tuple[str, str], ...] = DEPTH_METRICS) -> list[str]:
+        """CSV header for a metric set."""
+        return ["stage", "epoch", "step", *(key for key, _ in metrics)]
 
     def paths(self, trainer: pl.Trainer) -> tuple[Path, Path]:
         """``(csv_path, md_path)`` in the run folder."""
@@ -319,7 +336,8 @@ class MetricTable(pl.Callback):
     def _record(self, trainer: pl.Trainer, stage: str) -> None:
         if not trainer.is_global_zero:
             return
-        names = [f"{stage}/{key}" for key, _ in DEPTH_METRICS]
+        metrics = self.metric_set(trainer.callback_metrics, stage)
+        names = [f"{stage}/{key}" for key, _ in metrics]
         missing = [n for n in names if n not in trainer.callback_metrics]
         if missing:
             rank_zero_warn(f"MetricTable: no {', '.join(missing)} in the logged metrics; {stage} row skipped")
@@ -328,33 +346,35 @@ class MetricTable(pl.Callback):
         row = [stage, str(trainer.current_epoch), str(trainer.global_step), *(f"{v:.10g}" for v in values)]
 
         csv_path, md_path = self.paths(trainer)
-        rows = self._read_rows(csv_path)
+        rows = self._read_rows(csv_path, self.columns(metrics))
         if stage == "val":
             # Rows at or after this step were written by a run that went on past its last checkpoint
             # before it stopped; the resumed run redoes those validations.
             rows = [r for r in rows if r[0] != "val" or int(r[2]) < trainer.global_step]
         rows.append(row)
         buffer = io.StringIO()
-        csv.writer(buffer, lineterminator="\n").writerows([self.columns, *rows])
+        csv.writer(buffer, lineterminator="\n").writerows([self.columns(metrics), *rows])
         atomic_write_text(csv_path, buffer.getvalue())
-        atomic_write_text(md_path, self._markdown(rows))
+        atomic_write_text(md_path, self._markdown(rows, metrics))
 
         writer = _tensorboard(trainer)
         if writer is not None:
-            writer.add_text(f"{stage}/metric_table", self._markdown([row]), global_step=trainer.global_step)
+            writer.add_text(
+                f"{stage}/metric_table", self._markdown([row], metrics), global_step=trainer.global_step
+            )
 
-    def _read_rows(self, path: Path) -> list[list[str]]:
+    def _read_rows(self, path: Path, columns: list[str]) -> list[list[str]]:
         if not path.is_file():
             return []
         lines = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8"))))
         if not lines:
             return []
         header, *rows = lines
-        if header != self.columns:
-            raise DataError(path, f"unexpected header {header}, expected {self.columns}")
+        if header != columns:
+            raise DataError(path, f"unexpected header {header}, expected {columns}")
         return rows
 
     @staticmethod
-    def _markdown(rows: Sequence[Sequence[str]]) -> str:
-        header = ["stage", "epoch", "step", *(label for _, label in DEPTH_METRICS)]
+    def _markdown(rows: Sequence[Sequence[str]], metrics: tuple[tuple[str, str], ...] = DEPTH_METRICS) -> str:
+        header = ["stage", "epoch", "step", *(label for _, label in metrics)]
         return markdown_table(header, [[*r[:3], *(f"{float(v):.4f}" for v in r[3:])] for r in rows])
