@@ -135,7 +135,7 @@ def window_from_sources(to_sources: ArrayLike, num_frames: int) -> Tensor:
     if t.dim() != 4 or t.shape[1] != len(offsets) or t.shape[-2:] != (4, 4):
         raise ValueError(f"expected [B, {len(offsets)}, 4, 4] for {num_frames} frames, got {tuple(t.shape)}")
     target = target_position(num_frames)
-    window = torch.eye(4, dtype=torch.float64).repeat(t.shape[0], num_frames, 1, 1)
+    window = torch.eye(4, dtype=torch.float64, device=t.device).repeat(t.shape[0], num_frames, 1, 1)
     for j, offset in enumerate(offsets):
         window[:, target + offset] = t[:, j]
     return window
