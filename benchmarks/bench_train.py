@@ -221,9 +221,12 @@ def train_case(
     if threads:
         torch.set_num_threads(threads)
     if pooled_ssim_patch:
+        import functools
+
         import undemon.losses
 
-        undemon.losses.ssim = pooled_ssim  # appearance_loss looks the name up at call time
+        # appearance_loss looks the name up at call time; the original is bound before the swap.
+        undemon.losses.ssim = functools.partial(undemon.losses.ssim, window_mean=avg_pool3x3)
     warnings.filterwarnings("ignore")  # Lightning's "few workers" / "no val" advice is not the point here
     seed_everything(0, workers=True)
     data_cfg, model_cfg, cfg = data_config(preset, height, width, batch_size, model_name)
@@ -380,28 +383,19 @@ def train_case(
 
 
 # ------------------------------------------------------------------------------------- prototypes
-def pooled_ssim(x: Any, y: Any, padding: str = "valid") -> Any:
-    """:func:`undemon.losses.ssim` with its window means taken by ``F.avg_pool2d`` (monodepth's
-    formulation, the project's before ``box_mean3x3``); same maths and signature."""
+def avg_pool3x3(t: Any) -> Any:
+    """3x3 window means by ``F.avg_pool2d`` (monodepth's formulation, the project's before
+    ``box_mean3x3``)."""
     import torch.nn.functional as F
 
-    from undemon.losses import SSIM_C1, SSIM_C2
+    return F.avg_pool2d(t, kernel_size=3, stride=1)
 
-    if padding == "reflect":
-        x, y = F.pad(x, (1, 1, 1, 1), mode="reflect"), F.pad(y, (1, 1, 1, 1), mode="reflect")
-    elif padding != "valid":
-        raise ValueError(f"padding must be 'valid' or 'reflect', got {padding!r}")
 
-    def pool(t: Any) -> Any:
-        return F.avg_pool2d(t, kernel_size=3, stride=1)
+def pooled_ssim(x: Any, y: Any, padding: str = "valid") -> Any:
+    """:func:`undemon.losses.ssim` with its window means taken by :func:`avg_pool3x3`."""
+    from undemon.losses import ssim
 
-    mu_x, mu_y = pool(x), pool(y)
-    var_x = pool(x * x) - mu_x * mu_x
-    var_y = pool(y * y) - mu_y * mu_y
-    cov_xy = pool(x * y) - mu_x * mu_y
-    num = (2 * mu_x * mu_y + SSIM_C1) * (2 * cov_xy + SSIM_C2)
-    den = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (var_x + var_y + SSIM_C2)
-    return num / den
+    return ssim(x, y, padding, window_mean=avg_pool3x3)
 
 
 def gather_warp_horizontal(img: Any, disp: Any) -> Any:

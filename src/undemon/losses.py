@@ -11,6 +11,7 @@ gives the paper's ``λ_ds = 0.1/2^s``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Literal
 
 import torch
@@ -63,7 +64,12 @@ def box_mean3x3(x: Tensor) -> Tensor:
     return (rows[..., :-2, :] + rows[..., 1:-1, :] + rows[..., 2:, :]) * (1.0 / 9.0)
 
 
-def ssim(x: Tensor, y: Tensor, padding: Literal["valid", "reflect"] = "valid") -> Tensor:
+def ssim(
+    x: Tensor,
+    y: Tensor,
+    padding: Literal["valid", "reflect"] = "valid",
+    window_mean: Callable[[Tensor], Tensor] = box_mean3x3,
+) -> Tensor:
     """SSIM index map with a 3x3 box window (monodepth), not the loss.
 
     ``SSIM = (2μxμy + C1)(2σxy + C2) / ((μx² + μy² + C1)(σx² + σy² + C2))`` with local means over 3x3
@@ -75,6 +81,8 @@ def ssim(x: Tensor, y: Tensor, padding: Literal["valid", "reflect"] = "valid") -
         padding: ``"valid"`` (monodepth, UnDEMoN): no padding, map ``B,C,H-2,W-2``; map pixel ``(i, j)``
             is the window centred on image pixel ``(i+1, j+1)``. ``"reflect"`` (monodepth2): 1-px
             reflection padding, map ``B,C,H,W``.
+        window_mean: the 3x3 window mean, ``B,C,H,W -> B,C,H-2,W-2`` (the benchmarks pass
+            ``avg_pool2d`` to compare formulations).
 
     Returns:
         SSIM map, 1 where the windows are identical. In float32, ``E[x²] - μ²`` keeps ~1e-7 of
@@ -82,10 +90,10 @@ def ssim(x: Tensor, y: Tensor, padding: Literal["valid", "reflect"] = "valid") -
     """
     x = _pad(x, padding)
     y = _pad(y, padding)
-    mu_x, mu_y = box_mean3x3(x), box_mean3x3(y)
-    var_x = box_mean3x3(x * x) - mu_x * mu_x
-    var_y = box_mean3x3(y * y) - mu_y * mu_y
-    cov_xy = box_mean3x3(x * y) - mu_x * mu_y
+    mu_x, mu_y = window_mean(x), window_mean(y)
+    var_x = window_mean(x * x) - mu_x * mu_x
+    var_y = window_mean(y * y) - mu_y * mu_y
+    cov_xy = window_mean(x * y) - mu_x * mu_y
     num = (2 * mu_x * mu_y + SSIM_C1) * (2 * cov_xy + SSIM_C2)
     den = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (var_x + var_y + SSIM_C2)
     return num / den
