@@ -283,6 +283,14 @@ class UnDEMoN(LightningModule):
         logs["total"] = total.detach()
         return total, logs
 
+    def _source_transforms(self, batch: Mapping[str, Any], dtype: torch.dtype) -> Tensor:
+        """PoseNet's ``T_{t→source_i}`` ``B,S,4,4`` (in ``dtype``) for the batch's snippet: input
+        ``B,3n,H,W`` = ``[target, sources...]``."""
+        left, sources = batch["left"], batch["sources"]
+        b, n_src = sources.shape[:2]
+        poses = self.posenet(torch.cat((left, sources.flatten(1, 2)), dim=1)).to(dtype)  # B,S,6
+        return pose_vec_to_mat(poses.reshape(b * n_src, 6)).reshape(b, n_src, 4, 4)
+
     def _temporal_warp(
         self, batch: Mapping[str, Any], left_disps: list[Tensor], num_scales: int
     ) -> tuple[list[Tensor], list[Tensor], int]:
@@ -292,10 +300,8 @@ class UnDEMoN(LightningModule):
         sample-major (row ``b·S + i`` is source ``i`` of sample ``b``).
         """
         left, sources = batch["left"], batch["sources"]
-        b, n_src = sources.shape[:2]
-        snippet = torch.cat((left, sources.flatten(1, 2)), dim=1)  # B,3n,H,W: [target, sources...]
-        poses = self.posenet(snippet).to(left.dtype)  # B,S,6: T_{t→source_i}
-        transforms = pose_vec_to_mat(poses.reshape(b * n_src, 6))
+        n_src = sources.shape[1]
+        transforms = self._source_transforms(batch, left.dtype).flatten(0, 1)
         src_pyramid = image_pyramid(sources.flatten(0, 1), num_scales)
         intrinsics = pyramid_intrinsics(batch["K"].to(left.dtype), num_scales)
         baseline = batch["baseline"].to(left.dtype)
@@ -419,11 +425,8 @@ class UnDEMoN(LightningModule):
     def _update_pose_metrics(self, batch: Mapping[str, Any], metric: PoseMetrics) -> None:
         """Each sample's window as one snippet (eval.py's odometry protocol with ``snippet_length`` =
         the window length): PoseNet's ``T_{t→source}`` against ``gt_poses`` (``B,S,4,4``)."""
-        left, sources = batch["left"], batch["sources"]
-        b, n_src = sources.shape[:2]
-        snippet = torch.cat((left, sources.flatten(1, 2)), dim=1)
-        pred = pose_vec_to_mat(self.posenet(snippet).double().reshape(b * n_src, 6)).reshape(b, n_src, 4, 4)
-        num_frames = n_src + 1
+        pred = self._source_transforms(batch, torch.float64)
+        num_frames = pred.shape[1] + 1
         metric.update(
             window_snippet(window_from_sources(batch["gt_poses"], num_frames)),
             window_snippet(window_from_sources(pred, num_frames)),
