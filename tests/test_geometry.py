@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -219,6 +220,13 @@ def test_image_pyramid_is_block_average() -> None:
     assert [tuple(t.shape) for t in levels] == [(2, 3, 4, 4), (2, 3, 2, 2), (2, 3, 1, 1)]
     torch.testing.assert_close(levels[1][0, 0], torch.tensor([[2.5, 4.5], [10.5, 12.5]]))
     torch.testing.assert_close(levels[2][0, 0], torch.tensor([[7.5]]))
+
+
+def test_image_pyramid_equals_average_pooling() -> None:
+    img = torch.rand(3, 3, 16, 24, generator=torch.Generator().manual_seed(0))
+    levels = image_pyramid(img, num_scales=4)
+    for previous, level in itertools.pairwise(levels):
+        torch.testing.assert_close(level, torch.nn.functional.avg_pool2d(previous, 2), atol=1e-7, rtol=0)
 
 
 def test_image_pyramid_rejects_indivisible_size() -> None:

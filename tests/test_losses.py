@@ -224,6 +224,23 @@ def test_lr_slanted_consistent_pair_is_zero() -> None:
     assert lr_consistency_loss(d_l, d_r, padding_mode="zeros").item() > 1e-3
 
 
+def test_lr_equals_the_two_directions_summed_with_gradients() -> None:
+    # The loss warps both directions in one call; it must equal the definition term by term.
+    torch.manual_seed(0)
+    d_l = (0.05 + 0.1 * torch.rand(2, 1, 5, 24)).requires_grad_()
+    d_r = (0.05 + 0.1 * torch.rand(2, 1, 5, 24)).requires_grad_()
+    for mode in ("border", "zeros"):
+        ref = (d_l - warp_horizontal(d_r, -d_l, mode)).abs().mean() + (
+            d_r - warp_horizontal(d_l, d_r, mode)
+        ).abs().mean()
+        got = lr_consistency_loss(d_l, d_r, padding_mode=mode)
+        torch.testing.assert_close(got, ref, atol=1e-7, rtol=1e-6)
+        g_ref = torch.autograd.grad(ref, (d_l, d_r))
+        g_got = torch.autograd.grad(got, (d_l, d_r))
+        for a, b in zip(g_got, g_ref, strict=True):
+            torch.testing.assert_close(a, b, atol=1e-7, rtol=1e-5)
+
+
 def test_lr_inconsistent_constant_pair_hand_value() -> None:
     d_l, d_r = torch.full((1, 1, 4, 16), 0.1), torch.full((1, 1, 4, 16), 0.15)
     assert lr_consistency_loss(d_l, d_r).item() == pytest.approx(2 * 0.05, rel=1e-5)

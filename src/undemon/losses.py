@@ -199,6 +199,7 @@ def lr_consistency_loss(disp_l: Tensor, disp_r: Tensor, padding_mode: PaddingMod
     Returns:
         Scalar loss.
     """
-    r_to_l = warp_horizontal(disp_r, -disp_l, padding_mode)
-    l_to_r = warp_horizontal(disp_l, disp_r, padding_mode)
-    return (disp_l - r_to_l).abs().mean() + (disp_r - l_to_r).abs().mean()
+    # Both directions in one warp, [d_{r→l}; d_{l→r}]; the halves have equal size, so the sum of their
+    # means is twice the mean over both.
+    warped = warp_horizontal(torch.cat((disp_r, disp_l)), torch.cat((-disp_l, disp_r)), padding_mode)
+    return 2.0 * (torch.cat((disp_l, disp_r)) - warped).abs().mean()
