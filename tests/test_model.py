@@ -9,6 +9,7 @@ from types import SimpleNamespace
 import pytest
 import torch
 from lightning.pytorch import Trainer
+from lightning.pytorch.loggers import Logger
 from torch.utils.data import DataLoader, Dataset
 
 from undemon.config import LossConfig, ModelConfig, OptimConfig
@@ -419,3 +420,58 @@ def test_validation_on_odometry_batches_logs_the_snippet_pose_errors(monkeypatch
             assert min(errors) > 1e-4
     # The round trip the test relies on.
     torch.testing.assert_close(mat_to_pose_vec(batch["gt_poses"].reshape(6, 4, 4)), true_vecs.reshape(6, 6))
+
+
+class _RecordingLogger(Logger):
+    """Keeps every ``log_metrics`` call as ``(step, metrics)``."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[tuple[int, dict]] = []
+
+    @property
+    def name(self) -> str:
+        return "recording"
+
+    @property
+    def version(self) -> int:
+        return 0
+
+    def log_hyperparams(self, params, *args, **kwargs) -> None:  # type: ignore[no-untyped-def]
+        pass
+
+    def log_metrics(self, metrics: dict, step: int | None = None) -> None:
+        self.calls.append((int(step or 0), dict(metrics)))
+
+
+def test_combined_reconstruction_is_computed_only_on_the_logged_steps(tmp_path: Path) -> None:
+    model = make_model("d_dis")
+    decisions: list[bool] = []
+    original = model._logging_this_step
+
+    def spy() -> bool:
+        decisions.append(original())
+        return decisions[-1]
+
+    model._logging_this_step = spy  # type: ignore[method-assign]
+    logger = _RecordingLogger()
+    trainer = Trainer(
+        max_steps=5,
+        accelerator="cpu",
+        logger=logger,
+        log_every_n_steps=2,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        default_root_dir=tmp_path,
+        num_sanity_val_steps=0,
+    )
+    trainer.fit(model, train_dataloaders=DataLoader(Batches(5), batch_size=1))
+    train_logs = [(step, m) for step, m in logger.calls if "train/total" in m]
+    # Steps 2 and 4 of 5 (log_every_n_steps = 2; logger steps count from 0): each has all three curves.
+    assert [step for step, _ in train_logs] == [1, 3]
+    curves = {"train/recon_bis", "train/recon_dis", "train/recon_combined"}
+    assert all(curves <= set(m) for _, m in train_logs)
+    assert decisions == [False, True, False, True, False]
+    # Without a trainer (direct calls, the benchmarks) every log is there.
+    assert "recon_combined" in make_model("d_dis").compute_losses(make_batch())[1]

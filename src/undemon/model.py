@@ -221,7 +221,8 @@ class UnDEMoN(LightningModule):
 
         Returns ``(total, logs)``; ``logs`` holds ``L1ap, Lds, Llr`` (+ ``L2ap``) (+ ``L3ap``) as
         weighted contributions to ``total`` and ``recon_bis`` (+ ``recon_dis``, ``recon_combined``): the
-        unweighted finest-scale appearance loss averaged over both views (the paper's Fig. 5 curves).
+        unweighted finest-scale appearance loss averaged over both views (the paper's Fig. 5 curves);
+        ``recon_combined`` only on the steps the logger writes (see `_logging_this_step`).
         """
         lc = self.cfg.loss
         num_scales = lc.num_scales
@@ -271,10 +272,12 @@ class UnDEMoN(LightningModule):
                     logs["recon_dis"] = ap_s.detach()
             total = total + lc.lambda_ap2 * ap2
             logs["L2ap"] = (lc.lambda_ap2 * ap2).detach()
-            with torch.no_grad():
-                assert bis_finest is not None
-                combined = 0.5 * (bis_finest + dis_out[0])
-                logs["recon_combined"] = self._appearance(targets[0], combined)
+            # A diagnostic only (no gradient), so it is computed only on the steps the logger writes.
+            if self._logging_this_step():
+                with torch.no_grad():
+                    assert bis_finest is not None
+                    combined = 0.5 * (bis_finest + dis_out[0])
+                    logs["recon_combined"] = self._appearance(targets[0], combined)
 
         if self.has_posenet:
             ap3 = self._temporal_loss(batch, [d[:, 0:1] for d in disps], [t[:b] for t in targets])
@@ -282,6 +285,17 @@ class UnDEMoN(LightningModule):
             logs["L3ap"] = (lc.lambda_ap3 * ap3).detach()
         logs["total"] = total.detach()
         return total, logs
+
+    def _logging_this_step(self) -> bool:
+        """Whether the logger writes this training step's ``on_step`` values (always without a trainer).
+
+        The same test Lightning's own ``LearningRateMonitor`` makes (``log_every_n_steps`` and the last
+        step); values logged on other steps are discarded by the logger anyway.
+        """
+        trainer = self._trainer
+        if trainer is None or not trainer.training:
+            return True
+        return bool(trainer.fast_dev_run) or trainer._logger_connector.should_update_logs
 
     def _source_transforms(self, batch: Mapping[str, Any], dtype: torch.dtype) -> Tensor:
         """PoseNet's ``T_{t→source_i}`` ``B,S,4,4`` (in ``dtype``) for the batch's snippet: input
