@@ -526,9 +526,16 @@ def run(
     models: list[str] | None = None,
     paper_size: bool = True,
     variants: list[str] | None = None,
+    runs: int = 1,
 ) -> dict[str, Any]:
     """All cases of this topic (``variants``: a subset of :data:`VARIANTS`); returns the ``train``
-    results section."""
+    results section.
+
+    ``runs > 1`` measures every ``d_dis_p`` case at the recipe's size (the candidates for the headline
+    ratio) that many times, each in its own process (the 256x512 cases, minutes each, run once): this
+    VM's speed drifts between minutes, and one process's ratio moved between 1.16 and 1.32 for the same
+    code, so the figure is the median run (see `repeated_case`).
+    """
     import torch
 
     threads = torch.get_num_threads()
@@ -542,27 +549,25 @@ def run(
     cases: dict[str, Any] = {}
     common = {"steps": steps, "warmup": warmup, "preset": preset, "threads": threads, "inline": quick}
     size = {"height": h, "width": w, "batch_size": batch}
+    chosen_variants = [] if quick else (variants if variants is not None else list(VARIANTS))
     for name in chosen:
-        cases[f"{name}@{h}x{w}b{batch}"] = bc.run_isolated(
-            "bench_train:train_case", model_name=name, **size, **common
+        cases[f"{name}@{h}x{w}b{batch}"] = repeated_case(
+            runs if name == "d_dis_p" else 1, model_name=name, **size, **common
         )
-    for variant in [] if quick else (variants if variants is not None else list(VARIANTS)):
-        cases[f"d_dis_p@{h}x{w}b{batch}+{variant}"] = bc.run_isolated(
-            "bench_train:train_case", model_name="d_dis_p", **size, **VARIANTS[variant], **common
+    for variant in chosen_variants:
+        cases[f"d_dis_p@{h}x{w}b{batch}+{variant}"] = repeated_case(
+            runs, model_name="d_dis_p", **size, **VARIANTS[variant], **common
         )
     if paper_size and not quick:
         ph, pw = PAPER_SIZE
-        cases[f"d_dis_p@{ph}x{pw}b4"] = bc.run_isolated(
-            "bench_train:train_case",
-            model_name="d_dis_p",
-            height=ph,
-            width=pw,
-            batch_size=4,
-            steps=max(3, steps // 3),
-            warmup=2,
-            preset=preset,
-            threads=threads,
-        )
+        paper = {"height": ph, "width": pw, "batch_size": 4, "steps": max(3, steps // 3), "warmup": 2}
+        paper_common = {**paper, "model_name": "d_dis_p", "preset": preset, "threads": threads}
+        cases[f"d_dis_p@{ph}x{pw}b4"] = repeated_case(1, **paper_common)
+        # The compiled losses, the best configuration at the recipe's size, at the paper's size too.
+        if "compile_losses" in chosen_variants:
+            cases[f"d_dis_p@{ph}x{pw}b4+compile_losses"] = repeated_case(
+                1, **paper_common, **VARIANTS["compile_losses"]
+            )
     prototypes = {
         f"{h}x{w}b{batch}": bc.run_isolated(
             "bench_train:prototype_case",
@@ -589,15 +594,58 @@ def run(
     # The headline is the best d_dis_p configuration at this size (each against its own bare nets, in the
     # same precision and layout), as the issue asks for the step "close to what the hardware allows";
     # the default eager fp32 figure is kept beside it.
-    measured = {k: c for k, c in cases.items() if k.startswith(default_key) and c.get("overhead")}
-    best_key = min(measured, key=lambda k: measured[k]["overhead"]) if measured else default_key
+    best_key = best_case(cases, default_key)
+    paper_key = best_case(cases, f"d_dis_p@{PAPER_SIZE[0]}x{PAPER_SIZE[1]}b4")
     return {
         "cases": cases,
         "prototypes": prototypes,
+        "runs": runs,
         "headline_case": best_key,
-        "step_overhead_d_dis_p": measured.get(best_key, {}).get("overhead"),
+        "step_overhead_d_dis_p": cases.get(best_key, {}).get("overhead"),
         "step_overhead_d_dis_p_default": cases.get(default_key, {}).get("overhead"),
+        "paper_size_case": paper_key,
+        "step_overhead_d_dis_p_256x512": cases.get(paper_key, {}).get("overhead"),
     }
+
+
+def best_case(cases: dict[str, Any], prefix: str) -> str:
+    """The key of the lowest-overhead case among those named ``prefix`` or ``prefix+variant``
+    (``prefix`` itself when none was measured)."""
+    measured = {
+        k: c for k, c in cases.items() if (k == prefix or k.startswith(prefix + "+")) and c.get("overhead")
+    }
+    return min(measured, key=lambda k: measured[k]["overhead"]) if measured else prefix
+
+
+def repeated_case(runs: int, **kwargs: Any) -> dict[str, Any]:
+    """`train_case` ``runs`` times, each in a fresh process; the result of the median run.
+
+    The returned case is the run whose overhead is the median one (for an even count, the lower of the
+    two middle runs), with ``runs``: each run's ``overhead``, ``overhead_pairwise_median``, full and bare
+    medians (ms) and ``fit_seconds``, in the order measured. Failed runs are listed with their error and
+    left out of the median; if all fail, the first error is returned.
+    """
+    results = [bc.run_isolated("bench_train:train_case", **kwargs) for _ in range(max(1, runs))]
+    if runs <= 1:
+        return results[0]
+    good = [r for r in results if r.get("overhead") is not None]
+    if not good:
+        return results[0]
+    ranked = sorted(good, key=lambda r: r["overhead"])
+    case = dict(ranked[(len(ranked) - 1) // 2])
+    case["runs"] = [
+        {"error": r["error"].splitlines()[0]}
+        if "error" in r
+        else {
+            "overhead": r.get("overhead"),
+            "overhead_pairwise_median": r.get("overhead_pairwise_median"),
+            "full_ms": r["full"]["median_s"] * 1e3,
+            "bare_ms": r.get("bare", {}).get("median_s", float("nan")) * 1e3,
+            "fit_seconds": r.get("fit_seconds"),
+        }
+        for r in results
+    ]
+    return case
 
 
 def print_tables(result: dict[str, Any]) -> None:

@@ -59,8 +59,8 @@ def headline(results: dict[str, Any]) -> dict[str, Any]:
     out["step_overhead_d_dis_p"] = train.get("step_overhead_d_dis_p")
     out["step_overhead_d_dis_p_case"] = train.get("headline_case")
     out["step_overhead_d_dis_p_default"] = train.get("step_overhead_d_dis_p_default")
-    paper = train.get("cases", {}).get("d_dis_p@256x512b4", {})
-    out["step_overhead_d_dis_p_256x512"] = paper.get("overhead")
+    out["step_overhead_d_dis_p_256x512"] = train.get("step_overhead_d_dis_p_256x512")
+    out["step_overhead_d_dis_p_256x512_case"] = train.get("paper_size_case")
     loader = results.get("loader", {})
     if loader and train:
         bench_loader.add_step_ratios(loader, bench_loader.step_rates_from(train))
@@ -178,10 +178,12 @@ def markdown(results: dict[str, Any]) -> str:
                 lines.append(f"| {key} | error: {c['error'].splitlines()[0][:80]} | | | | | | |")
                 continue
             bare, adam = c.get("bare", {}), c.get("adam", {})
+            runs = [r["overhead"] for r in c.get("runs", []) if r.get("overhead") is not None]
+            spread = f" (runs: {', '.join(bc.fmt(v) for v in runs)})" if runs else ""
             lines.append(
                 f"| {key} | {bc.fmt(c['full']['median_s'] * 1e3)} | "
                 f"{bc.fmt(bare['median_s'] * 1e3) if bare else '-'} | "
-                f"{bc.fmt(adam['median_s'] * 1e3) if adam else '-'} | {bc.fmt(c.get('overhead'))} | "
+                f"{bc.fmt(adam['median_s'] * 1e3) if adam else '-'} | {bc.fmt(c.get('overhead'))}{spread} | "
                 f"{bc.fmt(c.get('overhead_vs_bare_plus_adam'))} | {bc.fmt(c['samples_per_s'])} | "
                 f"{c['peak_rss_mb_full']} |"
             )
@@ -282,6 +284,12 @@ def main() -> None:
     )
     parser.add_argument("--no-paper-size", action="store_true", help="skip the 256x512 training case")
     parser.add_argument(
+        "--train-runs",
+        type=int,
+        default=1,
+        help="measure each d_dis_p training case this many times (separate processes); report the median run",
+    )
+    parser.add_argument(
         "--markdown", action="store_true", help="print the README tables of the results file and exit"
     )
     args = parser.parse_args()
@@ -310,6 +318,7 @@ def main() -> None:
             kwargs["variants"] = args.nets_variants.split(",")
         if topic == "train":
             kwargs["paper_size"] = not args.no_paper_size
+            kwargs["runs"] = args.train_runs
             if args.train_variants is not None:
                 kwargs["variants"] = [v for v in args.train_variants.split(",") if v]
         section = modules[topic].run(**kwargs)

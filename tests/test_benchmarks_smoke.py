@@ -87,6 +87,27 @@ def test_only_merges_into_existing_results(bench, tmp_path: Path, monkeypatch: p
     assert isinstance(results["eigen_eval_seconds"], float)
 
 
+def test_repeated_training_case_reports_the_median_run(bench, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--train-runs``: the case is the median run (by overhead), every run listed, failures left out."""
+    import bench_train
+
+    fake = iter(
+        [
+            {"overhead": 1.3, "full": {"median_s": 1.3}, "bare": {"median_s": 1.0}, "tag": "a"},
+            {"error": "RuntimeError: boom\ntraceback"},
+            {"overhead": 1.1, "full": {"median_s": 1.1}, "bare": {"median_s": 1.0}, "tag": "b"},
+            {"overhead": 1.2, "full": {"median_s": 1.2}, "bare": {"median_s": 1.0}, "tag": "c"},
+        ]
+    )
+    monkeypatch.setattr(bench_train.bc, "run_isolated", lambda target, **kwargs: next(fake))
+    case = bench_train.repeated_case(4, model_name="d_dis_p")
+    assert case["tag"] == "c" and case["overhead"] == 1.2
+    assert [r.get("overhead") for r in case["runs"]] == [1.3, None, 1.1, 1.2]
+    assert case["runs"][1] == {"error": "RuntimeError: boom"}
+    cases = {"x@1x1b1": {"overhead": 1.5}, "x@1x1b1+v": {"overhead": 1.4}, "x@1x1b10": {"overhead": 1.0}}
+    assert bench_train.best_case(cases, "x@1x1b1") == "x@1x1b1+v"
+
+
 def test_scripts_parse_their_options() -> None:
     """Each script's ``--help`` works (argument parsing and imports, in a fresh interpreter)."""
     for script in ("run_all.py", "bench_nets.py", "bench_train.py", "bench_loader.py", "bench_eval.py"):
