@@ -268,6 +268,26 @@ def test_a_finite_step_resets_the_streak(tmp_path: Path) -> None:
     assert model._nonfinite_in_row == 1
 
 
+def test_the_non_finite_streak_survives_a_checkpoint(tmp_path: Path) -> None:
+    model = make_model("d", nonfinite_patience=3)
+    # NaN, NaN: the streak is 2 when the run stops; the resumed run must abort at the next NaN.
+    trainer = _trainer(tmp_path, 2)
+    trainer.fit(model, train_dataloaders=DataLoader(Batches(2, nan={0, 1}), batch_size=1))
+    path = tmp_path / "streak.ckpt"
+    trainer.save_checkpoint(path)
+    assert torch.load(path, weights_only=True)["undemon_nonfinite_in_row"] == 2
+    resumed = make_model("d", nonfinite_patience=3)
+    with pytest.raises(NonFiniteLossError, match="3 consecutive steps"):
+        _trainer(tmp_path, 4).fit(
+            resumed, train_dataloaders=DataLoader(Batches(4, nan={0, 1, 2, 3}), batch_size=1), ckpt_path=path
+        )
+    # A checkpoint without the key (written before it existed) means no streak.
+    fresh = make_model("d")
+    fresh._nonfinite_in_row = 5
+    fresh.on_load_checkpoint({})
+    assert fresh._nonfinite_in_row == 0
+
+
 def test_checkpoint_loads_with_weights_only(tmp_path: Path) -> None:
     model = make_model("d_dis_p")
     trainer = _trainer(tmp_path, 1)

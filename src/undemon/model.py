@@ -526,6 +526,17 @@ class UnDEMoN(LightningModule):
             )
         return int(estimate)
 
+    # Key of the non-finite streak in the checkpoint: a run resumed in the middle of a streak keeps
+    # counting towards ``nonfinite_patience`` instead of starting again at 0.
+    _NONFINITE_KEY = "undemon_nonfinite_in_row"
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint[self._NONFINITE_KEY] = int(self._nonfinite_in_row)
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # Checkpoints written before the streak was saved have no key: no streak.
+        self._nonfinite_in_row = int(checkpoint.get(self._NONFINITE_KEY, 0))
+
     def configure_optimizers(self) -> dict[str, Any]:
         oc = self.cfg.optim
         groups = [
