@@ -289,8 +289,8 @@ class UnDEMoN(LightningModule):
     def _logging_this_step(self) -> bool:
         """Whether the logger writes this training step's ``on_step`` values (always without a trainer).
 
-        The same test Lightning's own ``LearningRateMonitor`` makes (``log_every_n_steps`` and the last
-        step); values logged on other steps are discarded by the logger anyway.
+        The same test Lightning's own ``LearningRateMonitor`` makes (every ``log_every_n_steps``-th step,
+        or when the trainer is stopping); values logged on other steps never reach the logger.
         """
         trainer = self._trainer
         if trainer is None or not trainer.training:
