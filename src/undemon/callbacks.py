@@ -30,14 +30,18 @@ from torch import Tensor
 
 from undemon.cli.table import DEPTH_METRICS, markdown_table
 from undemon.errors import DataError
+from undemon.eval.pose import POSE_METRIC_NAMES
 from undemon.io import atomic_write_text
 from undemon.viz import colorize, error_map, make_grid, per_sample_percentile
 
+_POSE_LABELS: Final[dict[str, str]] = {
+    "ate_aligned": "ATE (scale-aligned)",
+    "ate_metric": "ATE (m)",
+    "re": "RE (rad)",
+}
 #: ``(key, column label)`` of the snippet pose errors odometry validation/test logs (see model.py).
-POSE_TABLE_METRICS: Final[tuple[tuple[str, str], ...]] = (
-    ("ate_aligned", "ATE (scale-aligned)"),
-    ("ate_metric", "ATE (m)"),
-    ("re", "RE (rad)"),
+POSE_TABLE_METRICS: Final[tuple[tuple[str, str], ...]] = tuple(
+    (k, _POSE_LABELS[k]) for k in POSE_METRIC_NAMES
 )
 
 RECONSTRUCTION_CURVES: Final[dict[str, list[str]]] = {
