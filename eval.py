@@ -17,17 +17,20 @@ os.environ.setdefault("UNDEMON_ROOT", str(Path(__file__).resolve().parent))
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
+from undemon.config import register_configs
 from undemon.errors import UndemonError
 from undemon.eval.runner import run_from_config
+
+register_configs()
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="eval")
 def main(cfg: DictConfig) -> None:
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
-        report = run_from_config(OmegaConf.to_container(cfg, resolve=True), output_dir)  # type: ignore[arg-type]
+        report = run_from_config(cfg, output_dir)
     except UndemonError as err:
         print(f"error: {err}", file=sys.stderr, flush=True)
         sys.exit(1)

@@ -8,6 +8,7 @@ no traceback) and also when any input could not be read (after writing all the o
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import sys
 
@@ -15,9 +16,11 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue
 
+from undemon.config import PredictConfig, register_configs, to_dataclass
 from undemon.errors import ConfigError, UndemonError
 
 log = logging.getLogger("predict")
+register_configs()
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="predict")
@@ -26,12 +29,13 @@ def main(cfg: DictConfig) -> None:
 
     try:
         try:
-            options = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
+            OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
         except MissingMandatoryValue as err:
             raise ConfigError(
                 str(err.full_key), "is required, e.g. ckpt_path=last.ckpt input=img.png output=out"
             ) from None
-        result = run(**options)  # type: ignore[arg-type]
+        options = to_dataclass(cfg, PredictConfig)
+        result = run(**dataclasses.asdict(options))
     except UndemonError as err:
         log.error("%s", err)
         sys.exit(1)

@@ -14,8 +14,8 @@ from pathlib import Path
 # paths.root_dir defaults to this folder (conf/paths/default.yaml), wherever the command runs from.
 os.environ.setdefault("UNDEMON_ROOT", str(Path(__file__).resolve().parent))
 # OpenMP threads that busy-wait between parallel regions burn the cores other processes (data workers,
-# other jobs) need: on a shared 2-core machine a training step measured 7x more CPU time and ~10x more
-# wall time with the default (active) policy. Must be set before torch is imported.
+# other jobs) need: with the default (active) policy a training step on a shared machine takes several
+# times more CPU and wall time. Must be set before torch is imported.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import hydra
@@ -23,9 +23,11 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-import undemon.config  # noqa: F401  (registers the config schemas and resolvers)
+from undemon.config import register_configs
 from undemon.errors import UndemonError
 from undemon.train import resume_argv, run
+
+register_configs()
 
 
 def _fail(err: UndemonError) -> None:

@@ -3,11 +3,11 @@
 What is measured (``eval`` section of ``benchmarks/results.json``), on the ``bench_eigen`` synthetic
 world (697 test frames in the KITTI raw layout, Velodyne scans + calibration):
 
-* ``gt_seconds``: :func:`undemon.eval.depth.generate_depth_map` for every test frame (reads the scan and
+* ``gt_seconds``: :func:`undemon.kitti.lidar.generate_depth_map` for every test frame (reads the scan and
   the date's calibration, projects, keeps the minimum depth per pixel) — what the test loader does per
-  sample with ``gt_source=velodyne``.
+  sample with ``gt_source=lidar_x``.
 * ``eval_seconds``: given the model's disparities (the model pass itself is excluded, as the issue
-  asks), :func:`~undemon.eval.depth.disparity_to_depth_at_gt` + :class:`~undemon.eval.depth.DepthMetrics`
+  asks), :func:`~undemon.inference.disparity_to_depth_at_gt` + :class:`~undemon.eval.metrics.DepthMetrics`
   ``update`` for every frame and one ``compute`` — what ``UnDEMoN._eval_step`` and
   ``on_test_epoch_end`` do.
 * ``eigen_eval_seconds = gt_seconds + eval_seconds`` (issue target: ≤ 20 s on 2 cores).
@@ -46,8 +46,8 @@ DISTINCT_PREDICTIONS = 16
 
 
 def _sources(raw_root: Path, split: Path, limit: int | None = None) -> list[Any]:
-    from undemon.data.kitti import parse_split_file
-    from undemon.eval.depth import GtLocation
+    from undemon.kitti.lidar import GtLocation
+    from undemon.kitti.splits import parse_split_file
 
     entries = parse_split_file(split)
     if limit is not None:
@@ -67,7 +67,7 @@ def _predictions(height: int, width: int) -> list[Any]:
 
 def generate_gt(sources: list[Any]) -> tuple[float, list[Any]]:
     """Seconds and maps of :func:`generate_depth_map` over ``sources`` (the project's recipe)."""
-    from undemon.eval.depth import ground_truth_depth
+    from undemon.kitti.lidar import ground_truth_depth
 
     started = time.perf_counter()
     maps = [ground_truth_depth(s, "lidar_x") for s in sources]
@@ -80,7 +80,8 @@ def evaluate(
     """Seconds and metric values of the model's evaluation path over all frames."""
     import torch
 
-    from undemon.eval.depth import DepthMetrics, disparity_to_depth_at_gt
+    from undemon.eval.metrics import DepthMetrics
+    from undemon.inference import disparity_to_depth_at_gt
 
     started = time.perf_counter()
     metric = DepthMetrics(crop="garg", min_depth=1e-3, max_depth=80.0)
@@ -107,7 +108,7 @@ class FastDepthMaps:
         self._matrices: dict[Path, tuple[Any, tuple[int, int]]] = {}
 
     def _matrix(self, calib_dir: Path, cam: int) -> tuple[Any, tuple[int, int]]:
-        from undemon.data.kitti import load_raw_calib
+        from undemon.kitti.calib import load_raw_calib
 
         key = Path(calib_dir) / str(cam)
         if key not in self._matrices:
@@ -120,7 +121,7 @@ class FastDepthMaps:
     def __call__(self, calib_dir: Path, velo_path: Path, cam: int = 2) -> Any:
         import numpy as np
 
-        from undemon.data.kitti import load_velodyne
+        from undemon.kitti.files import load_velodyne
 
         matrix, (height, width) = self._matrix(calib_dir, cam)
         points = load_velodyne(velo_path)
@@ -149,7 +150,8 @@ def fast_evaluate(
     """
     import torch
 
-    from undemon.eval.depth import crop_box, disparity_to_depth_at_gt, error_vector
+    from undemon.eval.metrics import crop_box, error_vector
+    from undemon.inference import disparity_to_depth_at_gt
 
     started = time.perf_counter()
     sums = torch.zeros(7, dtype=torch.float64)
@@ -177,13 +179,17 @@ def write_kitti_scale_tree(root: Path, frames: int, points: int) -> tuple[Path, 
     import numpy as np
 
     from undemon.data import synthetic as syn
+    from undemon.kitti.calib import write_calib_file
+    from undemon.kitti.files import write_velodyne
+    from undemon.kitti.layout import RawLayout
+    from undemon.kitti.splits import write_split_file
 
     rig = syn.make_rig(375, 1242)
     date = "2011_09_26"
     drive = f"{date}/{date}_drive_0001_sync"
-    raw = root / "raw"
-    syn.write_calib_file(raw / date / "calib_cam_to_cam.txt", syn.cam_to_cam_entries(rig))
-    syn.write_calib_file(raw / date / "calib_velo_to_cam.txt", syn.velo_to_cam_entries(rig))
+    raw = RawLayout(root / "raw")
+    write_calib_file(raw.cam_to_cam(date), syn.cam_to_cam_entries(rig))
+    write_calib_file(raw.velo_to_cam(date), syn.velo_to_cam_entries(rig))
     rng = np.random.default_rng(0)
     # KITTI's HDL-64: 64 beams from +2° to -24.8°, ranges mostly 5-80 m; reflectance in [0, 1].
     for frame in range(frames):
@@ -199,10 +205,10 @@ def write_kitti_scale_tree(root: Path, frames: int, points: int) -> tuple[Path, 
             axis=1,
         )
         scan = np.concatenate([xyz, rng.uniform(0, 1, (points, 1))], axis=1).astype(np.float32)
-        syn.write_velodyne_bin(raw / drive / "velodyne_points" / "data" / f"{frame:010d}.bin", scan)
-    split = raw / "splits" / "test_files.txt"
-    syn.write_text(split, "".join(f"{drive} {i:010d} l\n" for i in range(frames)))
-    return raw, split
+        write_velodyne(raw.velodyne(drive, frame), scan)
+    split = raw.root / "splits" / "test_files.txt"
+    write_split_file(split, [f"{drive} {i:010d} l" for i in range(frames)])
+    return raw.root, split
 
 
 # ------------------------------------------------------------------------------------------ case
@@ -217,8 +223,8 @@ def eval_case(
     import numpy as np
     import torch
 
-    from undemon.data.kitti import load_raw_calib
-    from undemon.eval.depth import load_gt_depths, save_gt_depths
+    from undemon.kitti.calib import load_raw_calib
+    from undemon.kitti.lidar import load_gt_depths, save_gt_depths
 
     if threads:
         torch.set_num_threads(threads)

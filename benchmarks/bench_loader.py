@@ -9,7 +9,7 @@ recipe's 64x128 batch 8 and the paper's 256x512 batch 4):
   ``augment`` (what ``on_after_batch_transfer`` runs on the CPU). The first batch (worker start-up) is
   not timed. ``loader_only_samples_per_s`` is the same without augmentation.
 * ``epoch2``: the same for a second epoch over the persistent workers, and ``cached_decode``: the second
-  epoch with the prototype of decoded-image caching (``undemon.data.kitti.read_image`` wrapped in a
+  epoch with the prototype of decoded-image caching (``undemon.data.datasets.read_image`` wrapped in a
   per-worker LRU cache, so each PNG is decoded once per worker instead of once per use: a frame is the
   target of one sample and a temporal source of two others). Its samples are checked to be identical.
 * ``loader_over_step_rate`` (computed by ``run_all.py``, or here with ``--step-rate``): the loader's
@@ -67,7 +67,7 @@ def loader_case(
     import bench_train
     import torch
 
-    from undemon.data import kitti
+    from undemon.data import datasets as kitti
     from undemon.data.datamodule import KittiDataModule
 
     if threads:

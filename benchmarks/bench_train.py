@@ -53,7 +53,9 @@ def compose_config(overrides: list[str]) -> Any:
     would see it (``experiment=synthetic`` is the default recipe)."""
     from hydra import compose, initialize_config_dir
 
-    import undemon.config  # noqa: F401  (registers the schema and resolvers)
+    from undemon.config import register_configs
+
+    register_configs()
 
     with initialize_config_dir(config_dir=str(bc.REPO_ROOT / "conf"), version_base="1.3"):
         return compose("train", overrides=[f"paths.root_dir={bc.REPO_ROOT}", *overrides])
@@ -69,8 +71,7 @@ def data_config(
 ) -> tuple[Any, Any, Any]:
     """``(DataConfig, ModelConfig, composed cfg)`` of the recipe at the given size, reading the benchmark
     world of ``preset``."""
-    from undemon.config import ModelConfig, to_dataclass
-    from undemon.data.datamodule import DataConfig
+    from undemon.config import DataConfig, ModelConfig, to_dataclass
 
     root = bc.synthetic_root(preset)
     cfg = compose_config(
@@ -96,7 +97,7 @@ def first_batch(data_cfg: Any) -> dict[str, Any]:
     import dataclasses
 
     from undemon.data.datamodule import KittiDataModule
-    from undemon.data.kitti import collate
+    from undemon.data.datasets import collate
 
     dm = KittiDataModule(dataclasses.replace(data_cfg, batch_size=1))
     dm.setup("fit")

@@ -1,5 +1,10 @@
 # python predict.py ckpt_path=CKPT input=PATH [output=DIR] [key=value ...]
 # Runs undemon.predict.run; see that module's docstring for the inputs, outputs and the focal default.
+# `predict_schema` (undemon.config.PredictConfig) comes first: a misspelt key fails at composition.
+defaults:
+  - predict_schema
+  - _self_
+
 ckpt_path: ???          # a checkpoint written by train.py (any ablation: d, d_dis, d_dis_p)
 input: ???              # an image, a folder of png/jpg/jpeg images, a multi-frame gif/tiff, or a video
 # folder for <stem>_disp.png, <stem>_depth.png (and .npy with save_npy); a new one per run by default

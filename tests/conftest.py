@@ -7,6 +7,11 @@ from pathlib import Path
 
 import pytest
 
+from undemon.config import register_configs
+
+# What the entry points do before Hydra composes: the schemas and the undemon_* resolvers.
+register_configs()
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED_SPLITS = REPO_ROOT.parent / "shared" / "kitti_splits"
 
@@ -25,7 +30,7 @@ def shared_splits() -> Path:
 
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Root of a `tiny` synthetic world (raw + stereo_2015 + odometry), generated once per session.
+    """Root of a `tiny` synthetic world (raw + kitti_stereo + odometry), generated once per session.
 
     Tests must treat it as read-only; copy it (see `tiny_dataset_copy`) before corrupting files.
     """

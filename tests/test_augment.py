@@ -7,7 +7,8 @@ import re
 import pytest
 import torch
 
-from undemon.data.augment import AugmentConfig, Augmenter, AugmentParams
+from undemon.config import AugmentConfig, to_dataclass
+from undemon.data.augment import Augmenter, AugmentParams
 from undemon.errors import ConfigError
 
 H, W = 16, 24
@@ -178,4 +179,4 @@ def test_config_validation(kwargs: dict, key: str) -> None:
     with pytest.raises(ConfigError, match=re.escape(key)):
         Augmenter(AugmentConfig(**kwargs))
     with pytest.raises(ConfigError, match=re.escape("data.augment.flipp")):
-        AugmentConfig.from_dict({"flipp": 0.5})
+        to_dataclass({"flipp": 0.5}, AugmentConfig, "data.augment")

@@ -21,11 +21,11 @@ from torch import Tensor
 from torch.utils.data import DataLoader
 
 from undemon.callbacks import ImageGrids, MetricTable, ReconstructionCurves, reconstruction_grids
-from undemon.cli.table import DEPTH_METRICS
 from undemon.errors import DataError
+from undemon.report import DEPTH_METRIC_NAMES, label
 
 H, W, BATCH = 16, 32, 3
-METRIC_KEYS = [k for k, _ in DEPTH_METRICS]
+METRIC_KEYS = list(DEPTH_METRIC_NAMES)
 
 
 class FakeUnDEMoN(pl.LightningModule):
@@ -186,7 +186,7 @@ def test_event_file_has_curves_layout_grids_and_metric_table(tmp_path: Path) -> 
     val_tables = _text(acc, "val/metric_table")
     assert [step for step, _ in val_tables] == [2, 4]
     header = val_tables[0][1].splitlines()[0]
-    assert [c.strip() for c in header.strip("|").split("|")][3:] == [label for _, label in DEPTH_METRICS]
+    assert [c.strip() for c in header.strip("|").split("|")][3:] == [label(k) for k in DEPTH_METRIC_NAMES]
     assert "2.1000" in val_tables[0][1]  # abs_rel logged at step 2 = 0.1 + 2
     assert [step for step, _ in _text(acc, "test/metric_table")] == [4]
 

@@ -12,9 +12,7 @@ from hydra.errors import ConfigCompositionException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-import undemon.config  # noqa: F401  (registers the schemas)
-from undemon.config import ModelConfig, to_dataclass, validate_train_config
-from undemon.data.datamodule import DataConfig
+from undemon.config import DataConfig, ModelConfig, to_dataclass, validate_train_config
 from undemon.errors import ConfigError
 from undemon.train import resume_argv
 
@@ -51,7 +49,7 @@ def _options(group: str) -> list[str]:
 
 def test_groups_exist() -> None:
     assert _options("model") == ["d", "d_dis", "d_dis_p"]
-    assert {"synthetic", "kitti_eigen", "kitti_stereo", "kitti_odom"} <= set(_options("data"))
+    assert {"synthetic", "kitti_eigen", "kitti_stereo", "kitti_odometry"} <= set(_options("data"))
     assert {"default", "cpu", "gpu", "ddp", "ddp_cpu"} <= set(_options("trainer"))
     assert {"tensorboard", "csv"} <= set(_options("logger"))
     assert {"paper_kitti", "synthetic", "smoke"} <= set(_options("experiment"))
@@ -72,6 +70,26 @@ def test_every_group_option_composes(compose_train, group: str) -> None:
         # The typed nodes turn into the dataclasses the code uses.
         assert isinstance(to_dataclass(cfg.model, ModelConfig), ModelConfig)
         assert isinstance(to_dataclass(cfg.data, DataConfig), DataConfig)
+
+
+def test_the_three_ablations_differ_only_in_name_and_nets(compose_train) -> None:
+    # Every loss weight, optimizer and metric setting comes from one place (the schema), so the three
+    # rows of the paper's Table 1 compare nets and nothing else.
+    models = {}
+    for option in ("d", "d_dis", "d_dis_p"):
+        cfg = OmegaConf.to_container(compose_train(f"model={option}").model, resolve=True)
+        assert cfg.pop("name") == option
+        models[option] = (cfg.pop("nets"), cfg)
+    assert [nets for nets, _ in models.values()] == [
+        ["dispnet"],
+        ["dispnet", "disnet"],
+        ["dispnet", "disnet", "posenet"],
+    ]
+    rest = [rest for _, rest in models.values()]
+    assert rest[0] == rest[1] == rest[2]
+    # ... and the YAML files state nothing but those two keys.
+    for option in ("d", "d_dis", "d_dis_p"):
+        assert set(OmegaConf.load(CONF / "model" / f"{option}.yaml")) == {"name", "nets"}
 
 
 def test_default_is_the_full_model_on_the_default_synthetic_world(compose_train) -> None:
@@ -217,3 +235,32 @@ def test_resume_argv_rejects_a_missing_run(tmp_path: Path) -> None:
     (tmp_path / "empty").mkdir()
     with pytest.raises(ConfigError, match=r"last\.ckpt"):
         resume_argv(["train.py", f"resume={tmp_path / 'empty'}"])
+
+
+@pytest.mark.parametrize(
+    ("script", "args", "key"),
+    [
+        ("eval.py", ["ckpt_path=X", "eval.typo=1"], "eval.typo"),
+        ("eval.py", ["ckpt_path=X", "data.hieght=64"], "data.hieght"),
+        ("predict.py", ["ckpt_path=X", "input=Y", "output=Z", "typo=1"], "typo"),
+        ("predict.py", ["ckpt_path=X", "input=Y", "output=Z", "+typo=1"], "typo"),
+    ],
+)
+def test_eval_and_predict_refuse_a_misspelt_key_at_composition(
+    script: str, args: list[str], key: str, tmp_path: Path
+) -> None:
+    import subprocess
+    import sys
+
+    root = CONF.parent
+    out = subprocess.run(
+        [sys.executable, str(root / script), *args, f"hydra.run.dir={tmp_path / 'run'}"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
+    text = out.stdout + out.stderr
+    assert out.returncode == 1, text
+    assert key.rsplit(".", 1)[-1] in text and "Traceback" not in text, text
+    assert not (tmp_path / "Z").exists()  # nothing was predicted or written

@@ -13,11 +13,15 @@ import torch
 from lightning.pytorch import seed_everything
 from PIL import Image
 
-from undemon.data.datamodule import DataConfig, KittiDataModule, intrinsics_from_camera_info
-from undemon.data.kitti import load_raw_calib, parse_split_file, read_poses, scale_intrinsics
+from undemon.config import DataConfig
+from undemon.data.datamodule import KittiDataModule, intrinsics_from_camera_info
+from undemon.data.datasets import scale_intrinsics
 from undemon.data.stereo_folder import StereoFolderDataset
 from undemon.errors import ConfigError, DataError
-from undemon.eval.depth import generate_depth_map
+from undemon.kitti.calib import load_raw_calib
+from undemon.kitti.files import read_poses
+from undemon.kitti.lidar import generate_depth_map
+from undemon.kitti.splits import parse_split_file
 
 H, W = 64, 128  # network size (the tiny world's native size is read from its calibration)
 
@@ -92,7 +96,7 @@ def test_raw_mode_batches_match_the_design(tiny_dataset: Path) -> None:
 
 
 def test_raw_mode_velodyne_gt(tiny_dataset: Path) -> None:
-    dm = module(tiny_dataset, gt_source="velodyne", num_frames=1)
+    dm = module(tiny_dataset, gt_source="lidar_x", num_frames=1)
     dm.setup("validate")
     batch = next(iter(dm.val_dataloader()))
     entry = dm.datasets["val"].entries[int(batch["index"][0])]
@@ -105,8 +109,8 @@ def test_raw_mode_velodyne_gt(tiny_dataset: Path) -> None:
     assert 0 < (batch["gt_depth"][0] > 0).float().mean() < 1
 
 
-def test_stereo2015_mode(tiny_dataset: Path) -> None:
-    dm = module(tiny_dataset, "stereo2015")
+def test_kitti_stereo_mode(tiny_dataset: Path) -> None:
+    dm = module(tiny_dataset, "kitti_stereo")
     dm.setup("test")
     batch = next(iter(dm.test_dataloader()))
     assert batch["left"].shape == (2, 3, H, W) and "sources" not in batch
@@ -216,7 +220,7 @@ def test_truncated_velodyne_scan(tiny_dataset_copy: Path) -> None:
     entry = parse_split_file(tiny_dataset_copy / "raw/splits/val_files.txt")[0]
     scan = tiny_dataset_copy / "raw" / entry.folder / "velodyne_points/data" / f"{entry.frame:010d}.bin"
     scan.write_bytes(scan.read_bytes()[:-6])
-    dm = module(tiny_dataset_copy, gt_source="velodyne")
+    dm = module(tiny_dataset_copy, gt_source="lidar_x")
     dm.setup("validate")
     with pytest.raises(DataError, match="not a multiple of 16") as err:
         dm.datasets["val"][0]
@@ -282,7 +286,7 @@ def test_synthetic_root_may_be_missing_until_prepare_data(tmp_path: Path) -> Non
     dm = KittiDataModule(
         {"root": str(tmp_path / "world"), "synthetic": {"preset": "tiny"}, "height": 64, "width": 128}
     )
-    assert dm.config.dataset_root == tmp_path / "world" / "raw"
+    assert dm.dataset_root == tmp_path / "world" / "raw"
     with pytest.raises(ConfigError, match=re.escape("'data.root'")):
         dm.setup("fit")
 
@@ -409,7 +413,7 @@ def test_trainer_augments_training_batches_only(tiny_dataset: Path) -> None:
 def test_image_cache_gives_the_same_samples_and_decodes_each_image_once(
     tiny_dataset: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import undemon.data.kitti as kitti
+    import undemon.data.datasets as kitti
 
     split = tiny_dataset / "raw" / "splits" / "train_files.txt"
     args = (tiny_dataset / "raw", split, 64, 128, 3)
@@ -427,7 +431,7 @@ def test_image_cache_gives_the_same_samples_and_decodes_each_image_once(
 
 
 def test_image_cache_evicts_least_recently_used_within_its_limit() -> None:
-    from undemon.data.kitti import ImageCache
+    from undemon.data.datasets import ImageCache
 
     cache = ImageCache(limit_mb=3 * 4 / 2**20)  # room for three float32 scalars
     for k in range(4):

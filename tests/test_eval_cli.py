@@ -14,18 +14,16 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from undemon.data.kitti import (
-    load_raw_calib,
-    parse_split_file,
-    read_poses,
-    read_uint16_png,
-    source_offsets,
-    target_position,
-)
+from undemon.config import EvalConfig
+from undemon.data.datasets import source_offsets, target_position
 from undemon.errors import ConfigError, DataError
-from undemon.eval.published import markdown_table, published_rows
-from undemon.eval.runner import EvalSettings, evaluate, run_from_config
+from undemon.eval.published import published_rows
+from undemon.eval.runner import evaluate, run_from_config
 from undemon.geometry import mat_to_pose_vec
+from undemon.kitti.calib import load_raw_calib
+from undemon.kitti.files import read_poses, read_uint16_png
+from undemon.kitti.splits import parse_split_file
+from undemon.report import comparison_table
 
 # The tiny world is 128 x 416. 64 x 192 is a ~2.2x downsample like KITTI's 375 x 1242 at 256 x 512;
 # 128 x 384 a mild one.
@@ -96,7 +94,7 @@ def test_gt_disparity_through_the_eigen_evaluation(tiny_dataset: Path, tmp_path:
     disparities = dense_gt_disparities(raw)
     results = {}
     for gt in ("dense", "camera_z", "lidar_x"):
-        settings = EvalSettings(gt=gt, save_predictions=True, gt_cache_dir=str(tmp_path / "cache"))
+        settings = EvalConfig(gt_source=gt, save_predictions=True, gt_cache_dir=str(tmp_path / "cache"))
         report = evaluate(DisparityOracle(disparities), raw, split, settings, tmp_path / gt, size=MODEL_SIZE)
         results[gt] = report["metrics"]["abs_rel"]
     # Same depth maps as the prediction came from: only the resize to 64x192 and back remains.
@@ -114,7 +112,7 @@ def test_gt_disparity_through_the_eigen_evaluation(tiny_dataset: Path, tmp_path:
     np.testing.assert_array_equal(saved, disparities.numpy())  # split order, model resolution
     report = json.loads((out / "eval_metrics.json").read_text())
     assert report["split_file"] == str(split.resolve()) and report["data_root"] == str(raw.resolve())
-    assert report["settings"]["gt"] == "lidar_x" and report["settings"]["crop"] == "garg"
+    assert report["settings"]["gt_source"] == "lidar_x" and report["settings"]["crop"] == "garg"
     with open(out / "per_image.csv") as handle:
         rows = list(csv.DictReader(handle))
     assert [int(r["frame"]) for r in rows] == [e.frame for e in parse_split_file(split)]
@@ -138,7 +136,7 @@ def test_gt_disparity_at_native_size_meets_the_camera_depth_target(
     disparities = dense_gt_disparities(raw, native)
     results = {}
     for gt in ("dense", "camera_z", "lidar_x"):
-        settings = EvalSettings(gt=gt, gt_cache_dir=str(tmp_path / "cache"))
+        settings = EvalConfig(gt_source=gt, gt_cache_dir=str(tmp_path / "cache"))
         report = evaluate(DisparityOracle(disparities), raw, split, settings, tmp_path / gt, size=native)
         results[gt] = report["metrics"]["abs_rel"]
     # The disparity is the dense GT itself: only the uint16 depth quantisation remains.
@@ -151,14 +149,14 @@ def test_gt_disparity_at_native_size_meets_the_camera_depth_target(
 
 
 def test_gt_disparity_through_the_stereo_evaluation(tiny_dataset: Path, tmp_path: Path) -> None:
-    root = tiny_dataset / "stereo_2015"
+    root = tiny_dataset / "kitti_stereo"
     split = root / "test_files.txt"
     disparities = []
     for entry in parse_split_file(split):
         # disp_occ_0 has every surface pixel; evaluated against the non-occluded disp_noc_0 (protocol).
         occ = read_uint16_png(root / "training" / "disp_occ_0" / f"{entry.frame:06d}_10.png")
         disparities.append(to_model_resolution(occ / occ.shape[1], MILD_SIZE))
-    settings = EvalSettings(protocol="kitti_stereo")
+    settings = EvalConfig(protocol="kitti_stereo")
     oracle = DisparityOracle(torch.stack(disparities))
     report = evaluate(oracle, root, split, settings, tmp_path, size=MILD_SIZE)
     # Only the bilinear resize to model resolution and back blurs depth edges: a few bad pixels there
@@ -175,7 +173,7 @@ def test_gt_poses_through_the_odometry_evaluation(
     (target first) PoseNets, snippets of the window's length (one pass each) or chained."""
     root = tiny_dataset / "odometry"
     poses = read_poses(root / "poses" / "09.txt")
-    settings = EvalSettings(protocol="odometry", snippet_length=snippet_length, batch_size=2)
+    settings = EvalConfig(protocol="odometry", snippet_length=snippet_length, batch_size=2)
     report = evaluate(
         None,
         root,
@@ -280,16 +278,16 @@ def test_bad_checkpoint_writes_nothing(tiny_dataset: Path, tmp_path: Path) -> No
 
 
 def test_unreadable_or_poseless_checkpoints_are_data_errors(checkpoint: Path, tmp_path: Path) -> None:
-    from undemon.eval.runner import load_nets_from_checkpoint
+    from undemon.checkpoint import build_nets
 
     garbage = tmp_path / "garbage.ckpt"
     garbage.write_bytes(b"\x00not a checkpoint at all" * 8)  # torch.load raises KeyError on these bytes
     with pytest.raises(DataError, match=r"garbage\.ckpt: not a readable PyTorch checkpoint"):
-        load_nets_from_checkpoint(garbage)
-    dispnet, posenet, hparams = load_nets_from_checkpoint(checkpoint)
+        build_nets(garbage)
+    dispnet, posenet, hparams = build_nets(checkpoint)
     assert posenet is None and not dispnet.training and hparams["height"] == MODEL_SIZE[0]
     with pytest.raises(DataError, match=r"last\.ckpt: no 'posenet\.\*' weights"):
-        load_nets_from_checkpoint(checkpoint, need_posenet=True)
+        build_nets(checkpoint, need_posenet=True)
 
 
 def test_unknown_eval_setting_names_the_key(tmp_path: Path) -> None:
@@ -303,14 +301,14 @@ def test_unknown_eval_setting_names_the_key(tmp_path: Path) -> None:
 
 
 def test_published_rows_come_first_and_ours_last() -> None:
-    table = markdown_table(
+    table = comparison_table(
         [{"method": "ours", "abs_rel": 0.5, "a1": 0.25}], published=published_rows("eigen")
     )
-    lines = table.splitlines()
-    assert lines[0].startswith("| Method | Supervision | Source | Abs Rel | Sq Rel |")
-    assert lines[2].startswith("| Train set mean | D | published | 0.3610 |")
-    assert lines[-1] == "| ours | - | this run | 0.5000 | - | - | - | 0.2500 | - | - |"
-    assert lines[-2].startswith("| UnDEMoN 2.0 | MS | published | 0.1277 | 1.0125 | 5.3490 |")
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()]
+    assert rows[0][:5] == ["Method", "Supervision", "Source", "Abs Rel", "Sq Rel"]
+    assert rows[2][:4] == ["Train set mean", "D", "published", "0.3610"]
+    assert rows[-1] == ["ours", "-", "this run", "0.5000", "-", "-", "-", "0.2500", "-", "-"]
+    assert rows[-2][:6] == ["UnDEMoN 2.0", "MS", "published", "0.1277", "1.0125", "5.3490"]
 
 
 def test_published_tables_by_protocol() -> None:
@@ -330,8 +328,8 @@ def test_eval_reproduces_the_training_test_metrics(
     trainer runs in bf16 (validation and test always run in float32)."""
     from lightning.pytorch import Trainer
 
+    from undemon.checkpoint import build_nets
     from undemon.data.datamodule import KittiDataModule
-    from undemon.eval.runner import load_nets_from_checkpoint
     from undemon.model import UnDEMoN
 
     hparams = torch.load(checkpoint, weights_only=True)["hyper_parameters"]
@@ -360,10 +358,10 @@ def test_eval_reproduces_the_training_test_metrics(
         if k.startswith("test/")
     }
 
-    dispnet, _, _ = load_nets_from_checkpoint(checkpoint)
+    dispnet, _, _ = build_nets(checkpoint)
     raw = tiny_dataset / "raw"
     report = evaluate(
-        dispnet, raw, raw / "splits" / "test_files.txt", EvalSettings(), tmp_path, size=MODEL_SIZE
+        dispnet, raw, raw / "splits" / "test_files.txt", EvalConfig(), tmp_path, size=MODEL_SIZE
     )
     for name, value in report["metrics"].items():
         assert value == pytest.approx(logged[name], rel=1e-5), name

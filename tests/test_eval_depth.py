@@ -9,23 +9,18 @@ import numpy as np
 import pytest
 import torch
 
-from undemon.data.kitti import SplitEntry
-from undemon.eval.depth import (
-    DepthMetrics,
+from undemon.eval.baseline import resize_mean_depth, train_set_mean_depth
+from undemon.eval.metrics import DepthMetrics, compute_depth_errors, crop_box, crop_mask
+from undemon.inference import disparity_to_depth_at_gt, post_process_disparity
+from undemon.kitti.lidar import (
     GtLocation,
     cached_gt_depths,
-    compute_depth_errors,
-    crop_box,
-    crop_mask,
-    disparity_to_depth_at_gt,
     generate_depth_map,
     gt_cache_path,
     load_gt_depths,
-    post_process_disparity,
-    resize_mean_depth,
     save_gt_depths,
-    train_set_mean_depth,
 )
+from undemon.kitti.splits import SplitEntry
 
 # --------------------------------------------------------------------------------------------------
 # Errors

@@ -10,7 +10,6 @@ import pytest
 import torch
 from PIL import Image
 
-from undemon.data.kitti import read_poses
 from undemon.eval.pose import (
     PoseMetrics,
     all_snippets,
@@ -25,6 +24,7 @@ from undemon.eval.pose import (
     write_kitti_trajectory,
     write_tum_trajectory,
 )
+from undemon.kitti.files import read_poses
 
 
 def rot_z(angle: float) -> torch.Tensor:

@@ -7,8 +7,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from undemon.data.kitti import load_cam_to_cam_calib
-from undemon.eval.stereo import MD1_STEREO_BASELINE, WIDTH_TO_FOCAL, StereoMetrics, d1_all
+from undemon.config import MD1_STEREO_BASELINE
+from undemon.eval.stereo import WIDTH_TO_FOCAL, StereoMetrics, d1_all
+from undemon.kitti.calib import load_cam_to_cam_calib
 
 
 def test_d1_all_one_bad_pixel_of_four() -> None:

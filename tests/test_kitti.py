@@ -11,26 +11,19 @@ import pytest
 import torch
 from PIL import Image
 
-from undemon.data.kitti import (
-    SHIPPED_SPLITS_DIR,
+from undemon.data.datasets import (
     KittiOdometryDataset,
     KittiRawDataset,
     KittiStereo2015Dataset,
     collate,
-    load_image,
-    load_odometry_calib,
-    load_raw_calib,
-    load_velodyne,
     mirror_intrinsics,
-    parse_split_file,
-    read_calib_file,
-    read_poses,
-    read_uint16_png,
-    resolve_image,
     scale_intrinsics,
     source_offsets,
 )
 from undemon.errors import DataError
+from undemon.kitti.calib import load_odometry_calib, load_raw_calib, read_calib_file
+from undemon.kitti.files import load_image, load_velodyne, read_poses, read_uint16_png, resolve_image
+from undemon.kitti.splits import SHIPPED_SPLITS_DIR, parse_split_file
 
 # Real 2011_09_26 rectified projections (KITTI raw calib_cam_to_cam.txt).
 P2_REAL = "7.215377e+02 0.000000e+00 6.095593e+02 4.485728e+01 0.000000e+00 7.215377e+02 1.728540e+02 2.163791e-01 0.000000e+00 0.000000e+00 1.000000e+00 2.745884e-03"  # noqa: E501
@@ -263,7 +256,7 @@ def test_monodepth_format_lists_match_monodepth2(shared_splits: Path) -> None:
     ]
     stereo = parse_split_file(shared_splits / "kitti_stereo_2015_test_files.txt")
     assert [(e.kind, e.folder, e.frame) for e in stereo] == [
-        ("stereo2015", "training", i) for i in range(200)
+        ("kitti_stereo", "training", i) for i in range(200)
     ]
     odom = parse_split_file(shared_splits / "odom_test_files_09.txt")
     assert len(odom) == 1590 and (odom[0].kind, odom[0].folder, odom[-1].frame) == ("odometry", "09", 1589)
@@ -273,9 +266,9 @@ def test_shipped_split_copies_equal_shared(shared_splits: Path) -> None:
     pairs = {
         "eigen_full/train_files.txt": "eigen_full_train_files.txt",
         "eigen_full/val_files.txt": "eigen_full_val_files.txt",
-        "kitti_stereo_2015/test_files.txt": "kitti_stereo_2015_test_files.txt",
-        "odom/test_files_09.txt": "odom_test_files_09.txt",
-        "odom/test_files_10.txt": "odom_test_files_10.txt",
+        "kitti_stereo/test_files.txt": "kitti_stereo_2015_test_files.txt",
+        "odometry/test_files_09.txt": "odom_test_files_09.txt",
+        "odometry/test_files_10.txt": "odom_test_files_10.txt",
     }
     for shipped, shared in pairs.items():
         assert (SHIPPED_SPLITS_DIR / shipped).read_bytes() == (shared_splits / shared).read_bytes(), shipped
@@ -575,7 +568,7 @@ def test_odometry_test_list_is_read_as_pairs(tiny_dataset: Path) -> None:
     assert last["sources"].shape == (1, 3, 32, 64) and last["gt_poses"].shape == (1, 4, 4)
 
 
-def test_stereo2015_dataset_gt(tmp_path: Path) -> None:
+def test_kitti_stereo_dataset_gt(tmp_path: Path) -> None:
     training = tmp_path / "training"
     for sub in ("image_2", "image_3", "disp_noc_0", "calib_cam_to_cam"):
         (training / sub).mkdir(parents=True)

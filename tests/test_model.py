@@ -375,7 +375,7 @@ def test_compiled_losses_match_eager() -> None:
 def test_post_processed_validation_uses_the_flip_averaged_disparity(monkeypatch: pytest.MonkeyPatch) -> None:
     """``metrics.post_process`` feeds eval.py's post-processing of (disp, disp of the flipped image)."""
     from undemon.config import MetricsConfig
-    from undemon.eval.depth import disparity_to_depth_at_gt, post_process_disparity
+    from undemon.inference import disparity_to_depth_at_gt, post_process_disparity
 
     torch.manual_seed(0)
     model = make_model("d", metrics=MetricsConfig(crop="none", post_process=True)).eval()

@@ -18,8 +18,9 @@ from PIL import Image
 
 from undemon.checkpoint import build_dispnet, build_posenet, load_checkpoint
 from undemon.errors import ConfigError, DataError
+from undemon.kitti.files import encode_uint16
 from undemon.nets import DISNet, DispNet, PoseNet
-from undemon.predict import depth_to_uint16, run
+from undemon.predict import run
 
 HEIGHT, WIDTH = 64, 128
 CAMERA = {"fx": 0.58, "fy": 1.93, "cx": 0.5, "cy": 0.5, "baseline": 0.54}
@@ -264,7 +265,7 @@ def test_bad_options_name_the_key(ckpt_d: tuple[Path, DispNet], image_folder: Pa
 
 def test_depth_png_encoding() -> None:
     depth = np.array([0.0, 1e-4, 1.0, 10.5, 300.0], dtype=np.float32)
-    np.testing.assert_array_equal(depth_to_uint16(depth), [0, 1, 256, 2688, 65535])
+    np.testing.assert_array_equal(encode_uint16(depth), [0, 1, 256, 2688, 65535])
 
 
 # --------------------------------------------------------------------------------------------------

@@ -17,9 +17,10 @@ from PIL import Image
 
 from undemon.cli.synth import main as synth_main
 from undemon.data import synthetic
-from undemon.data.synthetic import generate, load_rig, render_frame, sequence_world, write_uint16_png
+from undemon.data.synthetic import generate, load_rig, render_frame, sequence_world
 from undemon.data.synthetic_world import Boxes, Road, World
 from undemon.errors import DataError
+from undemon.kitti.files import write_uint16_png
 
 # --------------------------------------------------------------------------------------------------
 # Independent readers
@@ -182,8 +183,8 @@ def _mean_abs(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
     return float(np.abs(a - b)[mask].mean())
 
 
-def test_stereo_2015_pairs_agree_when_warped_with_ground_truth_disparity(tiny_dataset: Path) -> None:
-    training = tiny_dataset / "stereo_2015" / "training"
+def test_kitti_stereo_pairs_agree_when_warped_with_ground_truth_disparity(tiny_dataset: Path) -> None:
+    training = tiny_dataset / "kitti_stereo" / "training"
     occluded = 0
     for disp_path in sorted((training / "disp_noc_0").glob("*.png")):
         left, right = (
@@ -353,10 +354,10 @@ def test_layout_and_split_files(tiny_dataset: Path) -> None:
     assert {f for f, _, _ in test}.isdisjoint({f for f, _, _ in train + val})
     assert set(map(tuple, train)).isdisjoint(map(tuple, val))
 
-    stereo = tiny_dataset / "stereo_2015"
+    stereo = tiny_dataset / "kitti_stereo"
     pairs = split_lines(stereo / "test_files.txt")
     assert (
-        len(pairs) == json.loads((tiny_dataset / "manifest.json").read_text())["counts"]["stereo_2015_pairs"]
+        len(pairs) == json.loads((tiny_dataset / "manifest.json").read_text())["counts"]["kitti_stereo_pairs"]
     )
     for left, right in pairs:
         assert (stereo / left).is_file() and (stereo / right).is_file()
@@ -426,7 +427,7 @@ def test_cli_output_is_deterministic_across_processes(
     assert synth_main(["--out", str(out), "--preset", "tiny", "--seed", "0", "--workers", "2"]) == 0
     printed = capsys.readouterr().out
     assert "generated preset 'tiny' seed 0 in" in printed and " s" in printed
-    for fmt in ("raw", "stereo_2015", "odometry", "total"):
+    for fmt in ("raw", "kitti_stereo", "odometry", "total"):
         assert fmt in printed and "MB" in printed and "files" in printed
     assert _digest(out) == _digest(tiny_dataset)
     assert synth_main(["--out", str(out), "--preset", "tiny", "--seed", "0"]) == 0

@@ -9,10 +9,10 @@ from typing import Any
 
 import pytest
 
-from undemon.cli.table import DEPTH_METRICS, HIGHER_IS_BETTER, main
-from undemon.eval.depth import METRIC_NAMES
+from undemon.cli.table import HIGHER_IS_BETTER, main
+from undemon.report import DEPTH_METRIC_NAMES
 
-KEYS = [k for k, _ in DEPTH_METRICS]
+KEYS = list(DEPTH_METRIC_NAMES)
 BASE = dict(zip(KEYS, [0.30, 3.0, 7.0, 0.40, 0.60, 0.70, 0.75], strict=True))
 
 
@@ -57,10 +57,6 @@ def sweep(tmp_path: Path) -> Path:
 def _md_rows(text: str) -> dict[str, list[str]]:
     rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in text.splitlines()]
     return {r[0]: r[1:] for r in rows[2:]}
-
-
-def test_metric_order_matches_the_evaluation_module() -> None:
-    assert KEYS == list(METRIC_NAMES)
 
 
 def test_three_models_two_seeds(sweep: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -16,8 +16,8 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 import undemon.config  # noqa: F401  (registers the schemas)
-from undemon.eval.depth import METRIC_NAMES
 from undemon.model import UnDEMoN
+from undemon.report import DEPTH_METRIC_NAMES
 from undemon.train import run
 
 REPO = Path(__file__).resolve().parents[1]
@@ -62,11 +62,11 @@ def compose_train(tmp_path: Path):
 def check_outputs(run_dir: Path, model: str) -> dict:
     metrics = json.loads((run_dir / "metrics.json").read_text())
     for section in ("test", "baseline"):
-        assert set(metrics[section]) == set(METRIC_NAMES), section
+        assert set(metrics[section]) == set(DEPTH_METRIC_NAMES), section
         assert all(isinstance(v, float) for v in metrics[section].values())
     assert metrics["model"] == model
     assert {"seed", "steps", "seconds"} <= set(metrics)
-    assert metrics["protocol"]["crop"] == "garg" and metrics["protocol"]["gt_source"] in ("velodyne", "dense")
+    assert metrics["protocol"]["crop"] == "garg" and metrics["protocol"]["gt_source"] in ("lidar_x", "dense")
     assert metrics["machine"]["cpu_seconds"] > 0 and metrics["machine"]["cores"] >= 1
     last = run_dir / "checkpoints" / "last.ckpt"
     assert last.is_file()
@@ -183,6 +183,6 @@ def test_training_on_odometry_data_validates_and_tests_the_poses(
     result = run(cfg)
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert {"ate_aligned", "ate_metric", "re", "ate_aligned_std"} <= set(metrics["test"])
-    assert not set(METRIC_NAMES) & set(metrics["test"]) and metrics["baseline"] == {}
+    assert not set(DEPTH_METRIC_NAMES) & set(metrics["test"]) and metrics["baseline"] == {}
     assert metrics["test"]["ate_metric"] > 0
     assert "ate_aligned_" in Path(result["best_ckpt"]).name

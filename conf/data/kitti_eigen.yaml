@@ -8,7 +8,7 @@ test_split: pkg://eigen/test_files.txt
 height: 256
 width: 512
 num_frames: 3
-gt_source: velodyne
+gt_source: lidar_x
 image_ext: auto
 batch_size: 4
 num_workers: 4

@@ -8,7 +8,7 @@ test_split: null
 height: 64
 width: 128
 num_frames: 3
-gt_source: velodyne
+gt_source: lidar_x
 batch_size: 8
 num_workers: 2
 synthetic:

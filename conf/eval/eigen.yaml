@@ -2,6 +2,6 @@
 # (eval.max_depth=50 for the second part), calibration focal and baseline, no median scaling.
 protocol: eigen
 crop: garg
-gt: lidar_x
+gt_source: lidar_x
 max_depth: 80.0
 median_scaling: false

@@ -28,21 +28,10 @@ from lightning.pytorch.utilities import rank_zero_warn
 from lightning.pytorch.utilities.types import STEP_OUTPUT
 from torch import Tensor
 
-from undemon.cli.table import DEPTH_METRICS, markdown_table
 from undemon.errors import DataError
-from undemon.eval.pose import POSE_METRIC_NAMES
 from undemon.io import atomic_write_text
+from undemon.report import DEPTH_METRIC_NAMES, POSE_METRIC_NAMES, label, markdown_table
 from undemon.viz import colorize, error_map, make_grid, per_sample_percentile
-
-_POSE_LABELS: Final[dict[str, str]] = {
-    "ate_aligned": "ATE (scale-aligned)",
-    "ate_metric": "ATE (m)",
-    "re": "RE (rad)",
-}
-#: ``(key, column label)`` of the snippet pose errors odometry validation/test logs (see model.py).
-POSE_TABLE_METRICS: Final[tuple[tuple[str, str], ...]] = tuple(
-    (k, _POSE_LABELS[k]) for k in POSE_METRIC_NAMES
-)
 
 RECONSTRUCTION_CURVES: Final[dict[str, list[str]]] = {
     stage: [f"{stage}/recon_bis", f"{stage}/recon_dis", f"{stage}/recon_combined"]
@@ -320,17 +309,17 @@ class MetricTable(pl.Callback):
         self._record(trainer, "test")
 
     @staticmethod
-    def metric_set(callback_metrics: Mapping[str, Any], stage: str) -> tuple[tuple[str, str], ...]:
-        """``(key, label)`` of the metrics to tabulate: pose errors when the stage logged those and no
+    def metric_set(callback_metrics: Mapping[str, Any], stage: str) -> tuple[str, ...]:
+        """Names of the metrics to tabulate: pose errors when the stage logged those and no
         depth metrics (odometry data), else the depth metrics."""
         if f"{stage}/abs_rel" not in callback_metrics and f"{stage}/ate_aligned" in callback_metrics:
-            return POSE_TABLE_METRICS
-        return DEPTH_METRICS
+            return POSE_METRIC_NAMES
+        return DEPTH_METRIC_NAMES
 
     @staticmethod
-    def columns(metrics: tuple[tuple[str, str], ...] = DEPTH_METRICS) -> list[str]:
+    def columns(metrics: tuple[str, ...] = DEPTH_METRIC_NAMES) -> list[str]:
         """CSV header for a metric set."""
-        return ["stage", "epoch", "step", *(key for key, _ in metrics)]
+        return ["stage", "epoch", "step", *metrics]
 
     def paths(self, trainer: pl.Trainer) -> tuple[Path, Path]:
         """``(csv_path, md_path)`` in the run folder."""
@@ -341,7 +330,7 @@ class MetricTable(pl.Callback):
         if not trainer.is_global_zero:
             return
         metrics = self.metric_set(trainer.callback_metrics, stage)
-        names = [f"{stage}/{key}" for key, _ in metrics]
+        names = [f"{stage}/{key}" for key in metrics]
         missing = [n for n in names if n not in trainer.callback_metrics]
         if missing:
             rank_zero_warn(f"MetricTable: no {', '.join(missing)} in the logged metrics; {stage} row skipped")
@@ -379,6 +368,6 @@ class MetricTable(pl.Callback):
         return rows
 
     @staticmethod
-    def _markdown(rows: Sequence[Sequence[str]], metrics: tuple[tuple[str, str], ...] = DEPTH_METRICS) -> str:
-        header = ["stage", "epoch", "step", *(label for _, label in metrics)]
+    def _markdown(rows: Sequence[Sequence[str]], metrics: tuple[str, ...] = DEPTH_METRIC_NAMES) -> str:
+        header = ["stage", "epoch", "step", *(label(key) for key in metrics)]
         return markdown_table(header, [[*r[:3], *(f"{float(v):.4f}" for v in r[3:])] for r in rows])

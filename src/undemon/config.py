@@ -1,13 +1,16 @@
-"""Typed configuration schemas (dataclasses) for ``train.py``, registered in Hydra's ConfigStore.
+"""Every configuration schema of the project (typed dataclasses), registered in Hydra's ConfigStore.
 
-``conf/train.yaml`` lists ``train_schema`` (:class:`TrainConfig`) first in its defaults list, so every
-group option (``model/``, ``data/``, ``trainer/``, ``logger/``, ``paths/``) and every ``experiment/``
-patch is merged *into a typed node*: a misspelt key (``model.loss.lambda_lr_typo=1``, ``data.hieght=64``)
-or a wrongly typed value fails at composition, before anything runs. ``callbacks`` is the one untyped
-mapping (each entry is an instantiable ``_target_`` node owned by ``conf/callbacks/``).
+One home for the schemas of ``train.py`` (:class:`TrainConfig`: model, data with its augmentation and
+synthetic world, trainer, logger, paths), ``eval.py`` (:class:`EvalRunConfig` with the protocol
+:class:`EvalConfig`), ``predict.py`` (:class:`PredictConfig`) and ``undemon-export``
+(:class:`ExportConfig`). Each primary YAML (``conf/train.yaml``, ``eval.yaml``, ``predict.yaml``) lists
+its schema first in its defaults list, so every group option and override is merged *into a typed
+node*: a misspelt key (``model.loss.lambda_lr_typo=1``, ``data.hieght=64``, ``eval.typo=1``) or a
+wrongly typed value fails at composition, before anything runs. ``callbacks`` is the one untyped mapping
+(each entry is an instantiable ``_target_`` node owned by ``conf/callbacks/``).
 
-Importing this module registers the schemas and the ``undemon_run_dir`` / ``undemon_cpu_precision``
-resolvers; ``train.py`` and the tests import it before composing.
+The entry points call :func:`register_configs` (schemas and the ``undemon_*`` resolvers) before Hydra
+composes; tests do the same in ``tests/conftest.py``.
 
 Checks that need more than one value (image size divisible by 32, PoseNet needs ``num_frames >= 2``, an
 allowed net combination, ...) live in :func:`validate_train_config` and raise
@@ -17,20 +20,27 @@ allowed net combination, ...) live in :func:`validate_train_config` and raise
 from __future__ import annotations
 
 import dataclasses
+import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
-from undemon.data.datamodule import DataConfig
 from undemon.errors import ConfigError
 
 __all__ = [
     "NETS",
+    "AugmentConfig",
     "CSVLoggerConfig",
     "CameraInfo",
     "DataConfig",
+    "EvalConfig",
+    "EvalRunConfig",
+    "ExportConfig",
     "LoggerConfig",
     "LossConfig",
     "LrMultConfig",
@@ -38,17 +48,18 @@ __all__ = [
     "ModelConfig",
     "OptimConfig",
     "PathsConfig",
+    "PredictConfig",
+    "SyntheticConfig",
     "TensorBoardLoggerConfig",
     "TrainConfig",
     "TrainerConfig",
     "register_configs",
+    "to_dataclass",
     "validate_train_config",
 ]
 
 #: The networks a model may own. DispNet is always required; DISNet and PoseNet are optional.
 NETS: tuple[str, ...] = ("dispnet", "disnet", "posenet")
-#: Input sizes must be multiples of this (five stride-2 encoder stages).
-SIZE_MULTIPLE = 32
 
 
 # --------------------------------------------------------------------------------------------- model
@@ -107,7 +118,8 @@ class OptimConfig:
 
 @dataclass
 class MetricsConfig:
-    """Depth evaluation protocol for validation/test (``undemon.eval.depth.DepthMetrics``)."""
+    """Depth evaluation protocol (:class:`~undemon.eval.metrics.DepthMetrics`): validation and test during
+    training (``model.metrics``) and, extended by :class:`EvalConfig`, ``eval.py``."""
 
     crop: str = "garg"  # garg | eigen | none
     min_depth: float = 1e-3
@@ -166,6 +178,161 @@ class CameraInfo:
     cx: float = 0.5
     cy: float = 0.5
     baseline: float = 0.54
+
+
+# ---------------------------------------------------------------------------------------------- data
+#: Data modes: KITTI raw drives, KITTI 2015 stereo, odometry sequences, a folder of your own stereo pairs.
+DATA_MODES: tuple[str, ...] = ("raw", "kitti_stereo", "odometry", "stereo_folder")
+#: The modes the synthetic world has data for (one sub-folder each, ``undemon.data.synthetic.SUBTREES``).
+SYNTHETIC_MODES: tuple[str, ...] = ("raw", "kitti_stereo", "odometry")
+
+
+def _deprecated_value(key: str, value: str, aliases: dict[str, str]) -> str:
+    """The current spelling of a renamed value, with a warning naming the key."""
+    if value in aliases:
+        warnings.warn(
+            f"config key '{key}': {value!r} is deprecated, use {aliases[value]!r}",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+        return aliases[value]
+    return value
+
+
+@dataclass
+class AugmentConfig:
+    """Probabilities and ranges of :class:`Augmenter` (defaults = the paper)."""
+
+    enabled: bool = True
+    flip_p: float = 0.5
+    crop_p: float = 0.5
+    crop_scale: tuple[float, float] = (0.8, 1.0)
+    color_p: float = 0.5
+    gamma: tuple[float, float] = (0.8, 1.2)
+    brightness: tuple[float, float] = (0.5, 2.0)
+    color: tuple[float, float] = (0.8, 1.2)
+
+    def __post_init__(self) -> None:
+        # OmegaConf / YAML hand over lists: store tuples so the config is hashable and printable as-is.
+        for name in ("crop_scale", "gamma", "brightness", "color"):
+            setattr(self, name, tuple(getattr(self, name)))
+
+    def validate(self, prefix: str = "data.augment") -> None:
+        """Raise :class:`ConfigError` (naming ``prefix.<field>``) for a value that cannot work."""
+        for name in ("flip_p", "crop_p", "color_p"):
+            p = getattr(self, name)
+            if not 0.0 <= p <= 1.0:
+                raise ConfigError(f"{prefix}.{name}", f"a probability in [0, 1] expected, got {p}")
+        for name in ("crop_scale", "gamma", "brightness", "color"):
+            value = getattr(self, name)
+            if len(value) != 2 or not 0.0 < value[0] <= value[1]:
+                raise ConfigError(
+                    f"{prefix}.{name}", f"a range [lo, hi] with 0 < lo <= hi expected, got {value}"
+                )
+        if self.crop_scale[1] > 1.0:
+            raise ConfigError(f"{prefix}.crop_scale", f"crop sizes are fractions <= 1, got {self.crop_scale}")
+
+
+@dataclass
+class SyntheticConfig:
+    """Generate the synthetic world at ``root`` when missing (:func:`undemon.data.synthetic.generate`)."""
+
+    preset: str = "default"
+    seed: int = 0
+
+
+@dataclass
+class DataConfig:
+    """Configuration of :class:`~undemon.data.datamodule.KittiDataModule` (the ``data`` group).
+
+    Attributes:
+        root: dataset root (see :mod:`undemon.data.datamodule`; the synthetic world's root with
+            ``synthetic``).
+        mode: ``raw`` | ``kitti_stereo`` | ``odometry`` | ``stereo_folder`` (:data:`DATA_MODES`).
+        train_split, val_split, test_split: split lists (``None`` = the mode's default, see
+            :func:`undemon.data.datamodule.default_splits`; a ``None``
+            default val/test split means no such loader).
+        height, width: network resolution, multiples of 32.
+        num_frames: temporal snippet length for training/validation (1 = stereo only, 2 = ``t, t+1``,
+            3 = ``t-1, t, t+1``; odometry also takes larger odd lengths).
+        test_num_frames: snippet length of the test loader; ``None`` = 1 for depth (raw, kitti_stereo,
+            stereo_folder) and ``num_frames`` for odometry (pose evaluation).
+        image_ext: ``png`` | ``jpg`` | ``auto`` (whichever exists, PNG first).
+        gt_source: raw-mode val/test depth GT: ``lidar_x`` (the protocol's LiDAR GT), ``camera_z`` (the
+            same scan, camera depth), ``dense`` (``proj_depth/groundtruth``) or ``none``.
+        batch_size: samples per device and step (all loaders).
+        num_workers, pin_memory: DataLoader settings (pinning only when CUDA is available).
+        check_files: resolve every image of every split at setup, so a missing file fails at once.
+        cache_mb: decoded, resized images kept in memory per dataset and loader worker (LRU), in MB;
+            0 = decode every time. Worth it when the images at network size fit (the synthetic world).
+        augment: :class:`AugmentConfig` for training batches.
+        synthetic: :class:`SyntheticConfig`, or ``None`` for real data.
+    """
+
+    root: str = "data/synthetic"
+    mode: str = "raw"
+    train_split: str | None = None
+    val_split: str | None = None
+    test_split: str | None = None
+    height: int = 256
+    width: int = 512
+    num_frames: int = 3
+    test_num_frames: int | None = None
+    image_ext: str = "auto"
+    gt_source: str = "lidar_x"
+    batch_size: int = 8
+    num_workers: int = 4
+    pin_memory: bool = True
+    check_files: bool = True
+    cache_mb: float = 0.0
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    synthetic: SyntheticConfig | None = None
+
+    def validate(self, prefix: str = "data") -> None:
+        """Raise :class:`ConfigError` naming the first key whose value cannot work."""
+        # Imported here so that composing a config (and --help) does not import torch.
+        from undemon.kitti.files import IMAGE_EXTS
+        from undemon.kitti.lidar import GT_SOURCES
+
+        self.mode = _deprecated_value(f"{prefix}.mode", self.mode, {"stereo2015": "kitti_stereo"})
+        self.gt_source = _deprecated_value(f"{prefix}.gt_source", self.gt_source, {"velodyne": "lidar_x"})
+        if self.mode not in DATA_MODES:
+            raise ConfigError(f"{prefix}.mode", f"expected one of {DATA_MODES}, got {self.mode!r}")
+        for key in ("height", "width"):
+            check_network_size(f"{prefix}.{key}", getattr(self, key))
+        # Odometry snippets may be longer (SfMLearner's 5-frame pose evaluation); depth modes use <= 3.
+        allowed = "1, 2 or an odd number" if self.mode == "odometry" else "1, 2 or 3"
+        for key in ("num_frames", "test_num_frames"):
+            value = getattr(self, key)
+            if value is None and key == "test_num_frames":
+                continue
+            valid = isinstance(value, int) and value >= 1
+            valid = valid and (value <= 3 or (self.mode == "odometry" and value % 2 == 1))
+            if not valid:
+                raise ConfigError(f"{prefix}.{key}", f"{allowed} expected in {self.mode} mode, got {value}")
+        if self.image_ext not in (*IMAGE_EXTS, "auto"):
+            raise ConfigError(
+                f"{prefix}.image_ext", f"expected 'png', 'jpg' or 'auto', got {self.image_ext!r}"
+            )
+        if self.gt_source not in (*GT_SOURCES, "none"):
+            raise ConfigError(
+                f"{prefix}.gt_source", f"expected one of {(*GT_SOURCES, 'none')}, got {self.gt_source!r}"
+            )
+        if not isinstance(self.batch_size, int) or self.batch_size < 1:
+            raise ConfigError(f"{prefix}.batch_size", f"a positive integer expected, got {self.batch_size}")
+        if self.cache_mb < 0:
+            raise ConfigError(f"{prefix}.cache_mb", f"a size in MB >= 0 expected, got {self.cache_mb}")
+        if not isinstance(self.num_workers, int) or self.num_workers < 0:
+            raise ConfigError(
+                f"{prefix}.num_workers", f"a non-negative integer expected, got {self.num_workers}"
+            )
+        self.augment.validate(f"{prefix}.augment")
+        if self.synthetic is not None and self.mode not in SYNTHETIC_MODES:
+            raise ConfigError(f"{prefix}.synthetic", f"the synthetic world has no {self.mode!r} data")
+        if self.synthetic is None and not Path(self.root).is_dir():
+            raise ConfigError(
+                f"{prefix}.root", f"{self.root} does not exist (set data.synthetic to generate a world there)"
+            )
 
 
 # ------------------------------------------------------------------------------------------- trainer
@@ -251,6 +418,124 @@ class PathsConfig:
     output_dir: str = "${hydra:runtime.output_dir}"
 
 
+# ---------------------------------------------------------------------------------------------- eval
+#: Evaluation protocols (the ``eval`` config group) and the data mode each one reads.
+PROTOCOLS: tuple[str, ...] = ("eigen", "kitti_stereo", "odometry")
+PROTOCOL_MODES: dict[str, str] = {"eigen": "raw", "kitti_stereo": "kitti_stereo", "odometry": "odometry"}
+DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
+#: monodepth's fixed KITTI-2015 stereo baseline in metres (the per-image calibrations give 0.532-0.537).
+MD1_STEREO_BASELINE = 0.54
+
+
+@dataclass
+class EvalConfig(MetricsConfig):
+    """Protocol settings of ``eval.py`` (the ``eval`` config group); defaults = the paper's MD1 protocol.
+
+    The depth keys (``crop``, ``min_depth``, ``max_depth``, ``median_scaling``, ``post_process``) are
+    :class:`MetricsConfig`'s, the protocol validation uses during training.
+
+    Attributes:
+        protocol: ``eigen`` | ``kitti_stereo`` | ``odometry`` (:data:`PROTOCOLS`).
+        gt_source: Eigen-split GT, ``lidar_x`` (the protocol: LiDAR-x depth) | ``camera_z`` | ``dense``.
+        gt: deprecated spelling of ``gt_source``.
+        save_predictions: write ``disparities.npy`` (and ``disparities_pp.npy``).
+        snippet_length: odometry snippet length (3 as the paper's Table 3, 5 as SfMLearner/monodepth2).
+        stereo_baseline: KITTI-2015 baseline in metres (MD1: 0.54); ``None`` = each image's calibration.
+        batch_size, num_workers: model-pass loader.
+        device: ``auto`` (CUDA when available) | ``cpu`` | ``cuda``.
+        gt_cache_dir: where the Eigen GT is cached per split (``None``: computed, not cached).
+        method: label of our row in the markdown table.
+    """
+
+    protocol: str = "eigen"
+    gt_source: str = "lidar_x"
+    gt: str | None = None
+    save_predictions: bool = False
+    snippet_length: int = 3
+    stereo_baseline: float | None = MD1_STEREO_BASELINE
+    batch_size: int = 8
+    num_workers: int = 0
+    device: str = "auto"
+    gt_cache_dir: str | None = None
+    method: str = "ours"
+
+    def validate(self, prefix: str = "eval") -> None:
+        """Raise :class:`ConfigError` naming the first setting that cannot work."""
+        from undemon.eval.metrics import CROPS
+        from undemon.kitti.lidar import GT_SOURCES
+
+        if self.gt is not None:
+            warnings.warn(
+                f"config key '{prefix}.gt' is deprecated, use '{prefix}.gt_source'",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            self.gt_source, self.gt = self.gt, None
+        choices = {"protocol": PROTOCOLS, "crop": CROPS, "gt_source": GT_SOURCES, "device": DEVICES}
+        for key, allowed in choices.items():
+            if getattr(self, key) not in allowed:
+                raise ConfigError(f"{prefix}.{key}", f"expected one of {allowed}, got {getattr(self, key)!r}")
+        if not 0 < self.min_depth < self.max_depth:
+            raise ConfigError(f"{prefix}.max_depth", f"need 0 < min_depth < max_depth, got {self.max_depth}")
+        if self.snippet_length < 2:
+            raise ConfigError(f"{prefix}.snippet_length", f"at least 2 frames, got {self.snippet_length}")
+        if self.stereo_baseline is not None and self.stereo_baseline <= 0:
+            raise ConfigError(
+                f"{prefix}.stereo_baseline", f"positive metres or null, got {self.stereo_baseline}"
+            )
+        for key in ("batch_size", "num_workers"):
+            if getattr(self, key) < (1 if key == "batch_size" else 0):
+                raise ConfigError(f"{prefix}.{key}", f"got {getattr(self, key)}")
+
+
+@dataclass
+class EvalRunConfig:
+    """The primary config of ``eval.py`` (``conf/eval.yaml``)."""
+
+    task_name: str = "eval"
+    #: A checkpoint written by ``train.py``.
+    ckpt_path: str = MISSING
+    #: A split file overriding the data config's test split.
+    split: str | None = None
+    data: DataConfig = MISSING
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    paths: PathsConfig = MISSING
+
+
+# ------------------------------------------------------------------------------------------- predict
+@dataclass
+class PredictConfig:
+    """The primary config of ``predict.py`` (``conf/predict.yaml``); see :func:`undemon.predict.run`."""
+
+    ckpt_path: str = MISSING
+    input: str = MISSING
+    output: str = MISSING
+    batch_size: int = 4
+    post_process: bool = False
+    save_npy: bool = False
+    focal: float | None = None
+    calib: str | None = None
+    baseline: float | None = None
+    device: str = "auto"
+    progress: bool = True
+
+
+# -------------------------------------------------------------------------------------------- export
+@dataclass
+class ExportConfig:
+    """The ``key=value`` arguments of ``undemon-export``."""
+
+    ckpt_path: str = MISSING
+    format: str = "onnx"
+    #: default: next to the checkpoint, ``<ckpt stem>_dispnet.onnx`` / ``.pt``
+    output: str | None = None
+    #: default: the training size from the checkpoint
+    height: int | None = None
+    width: int | None = None
+    all_scales: bool = False
+    opset: int = 17
+
+
 # ---------------------------------------------------------------------------------------------- root
 @dataclass
 class TrainConfig:
@@ -286,7 +571,7 @@ def _run_dir(resume: str | None, default: str) -> str:
 
 def cpu_precision() -> str:
     """``trainer.precision`` for a CPU run: ``bf16-mixed`` where the CPU has native bf16 matrix units
-    (AMX or AVX512-BF16, where bf16 convolutions run ~2.5x faster than fp32), else ``32-true`` (without
+    (AMX or AVX512-BF16, where bf16 convolutions are much faster than fp32), else ``32-true`` (without
     them bf16 is emulated and slower). Used as ``${undemon_cpu_precision:}``."""
     import torch
 
@@ -312,9 +597,12 @@ def checkpoint_filename(mode: str) -> str:
 
 
 def register_configs() -> None:
-    """Store the schemas in Hydra's ConfigStore and register the ``undemon_*`` resolvers (idempotent)."""
+    """Store the schemas in Hydra's ConfigStore (``train_schema``, ``eval_schema``, ``predict_schema``) and
+    register the ``undemon_*`` resolvers; idempotent. The entry points call it before composing."""
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
+    cs.store(name="eval_schema", node=EvalRunConfig)
+    cs.store(name="predict_schema", node=PredictConfig)
     if not OmegaConf.has_resolver("undemon_run_dir"):
         OmegaConf.register_new_resolver("undemon_run_dir", _run_dir)
     if not OmegaConf.has_resolver("undemon_cpu_precision"):
@@ -325,18 +613,37 @@ def register_configs() -> None:
         OmegaConf.register_new_resolver("undemon_checkpoint_filename", checkpoint_filename)
 
 
-register_configs()
-
-
 # -------------------------------------------------------------------------------------- validation
-def to_dataclass(cfg: DictConfig | dict | Any, cls: type) -> Any:
-    """A plain dataclass instance of ``cls`` from a (typed) DictConfig, a mapping or an instance."""
+def to_dataclass(cfg: DictConfig | Mapping[str, Any] | Any, cls: type, prefix: str = "") -> Any:
+    """A plain dataclass instance of ``cls`` from a (typed) DictConfig, a mapping or an instance.
+
+    OmegaConf does the typing: an unknown key or a value of the wrong type is a :class:`ConfigError`
+    naming the full key (``prefix.key``).
+    """
     if isinstance(cfg, cls):
         return cfg
-    if isinstance(cfg, DictConfig):
-        cfg = OmegaConf.to_container(cfg, resolve=True)
-    merged = OmegaConf.merge(OmegaConf.structured(cls), cfg)
-    return OmegaConf.to_object(merged)
+    try:
+        if isinstance(cfg, DictConfig):
+            cfg = OmegaConf.to_container(cfg, resolve=True)
+        merged = OmegaConf.merge(OmegaConf.structured(cls), cfg)
+        return OmegaConf.to_object(merged)
+    except OmegaConfBaseException as err:
+        raise config_error(err, prefix) from None
+
+
+def config_error(err: OmegaConfBaseException, prefix: str = "") -> ConfigError:
+    """A :class:`ConfigError` naming the key of an OmegaConf error (``prefix.full_key``)."""
+    key = str(getattr(err, "full_key", None) or getattr(err, "key", None) or "?")
+    return ConfigError(f"{prefix}.{key}" if prefix else key, str(err).splitlines()[0])
+
+
+def check_network_size(key: str, value: Any) -> int:
+    """``value`` if it is a positive multiple of the networks' size multiple, else a ConfigError."""
+    from undemon.nets.layers import SIZE_MULTIPLE  # here: composing a config does not import torch
+
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0 or value % SIZE_MULTIPLE:
+        raise ConfigError(key, f"must be a positive multiple of {SIZE_MULTIPLE}, got {value}")
+    return value
 
 
 def validate_model_config(
@@ -351,9 +658,8 @@ def validate_model_config(
         raise ConfigError(f"{prefix}.nets", f"a net is listed twice: {nets}")
     if "dispnet" not in nets:
         raise ConfigError(f"{prefix}.nets", f"every model needs 'dispnet' (got {nets})")
-    for key, size in (("data.height", height), ("data.width", width)):
-        if size <= 0 or size % SIZE_MULTIPLE:
-            raise ConfigError(key, f"must be a positive multiple of {SIZE_MULTIPLE}, got {size}")
+    check_network_size("data.height", height)
+    check_network_size("data.width", width)
     if "posenet" in nets and num_frames < 2:
         raise ConfigError(
             "data.num_frames",

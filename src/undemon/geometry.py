@@ -239,7 +239,7 @@ def image_pyramid(img: Tensor, num_scales: int = 4) -> list[Tensor]:
     levels = [img]
     for _ in range(num_scales - 1):
         x = levels[-1]
-        # The four strided views summed: equal to avg_pool2d(x, 2) and ~3x faster on CPU.
+        # The four strided views summed: equal to avg_pool2d(x, 2), and faster on CPU.
         even, odd = x[..., 0::2, :], x[..., 1::2, :]
         levels.append(0.25 * (even[..., 0::2] + even[..., 1::2] + odd[..., 0::2] + odd[..., 1::2]))
     return levels

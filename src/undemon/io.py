@@ -29,18 +29,20 @@ This module only needs the standard library (the table CLI imports it and must s
 
 from __future__ import annotations
 
+import json
 import os
 import secrets
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 __all__ = [
     "TMP_SUFFIX",
     "atomic_open",
     "atomic_path",
     "atomic_write_bytes",
+    "atomic_write_json",
     "atomic_write_text",
     "remove_stale_temps",
 ]
@@ -138,6 +140,11 @@ def atomic_write_bytes(path: StrPath, data: bytes, *, durable: bool = True) -> N
 def atomic_write_text(path: StrPath, text: str, encoding: str = "utf-8", *, durable: bool = True) -> None:
     """Write ``text`` to ``path`` atomically, encoded with ``encoding``; newlines are written as given."""
     atomic_write_bytes(path, text.encode(encoding), durable=durable)
+
+
+def atomic_write_json(path: StrPath, payload: Any, *, durable: bool = True) -> None:
+    """Write ``payload`` as indented JSON (with a final newline) to ``path`` atomically."""
+    atomic_write_text(path, json.dumps(payload, indent=2) + "\n", durable=durable)
 
 
 def remove_stale_temps(directory: StrPath) -> list[Path]:

@@ -56,9 +56,8 @@ def box_mean3x3(x: Tensor) -> Tensor:
 
     Equal to ``F.avg_pool2d(x, 3, stride=1)`` (to float rounding) but written as separable sums of
     shifted views: autograd's backward is then a few strided adds instead of ``avg_pool2d_backward``,
-    and ``torch.compile`` fuses the whole SSIM into pointwise kernels. SSIM forward + backward on 2 CPU cores
-    against ``avg_pool2d``: 1.25x faster eager at ``16,3,64,128`` and 2.1x at ``8,3,256,512``, 1.6x
-    compiled (the ``train.prototypes`` of ``benchmarks/results.json``).
+    and ``torch.compile`` fuses the whole SSIM into pointwise kernels (faster both eager and compiled;
+    benchmarks/README.md has the figures).
     """
     rows = x[..., :, :-2] + x[..., :, 1:-1] + x[..., :, 2:]
     return (rows[..., :-2, :] + rows[..., 1:-1, :] + rows[..., 2:, :]) * (1.0 / 9.0)

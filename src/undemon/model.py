@@ -41,7 +41,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import torch
-from lightning.pytorch import LightningModule
+from lightning.pytorch import LightningModule, Trainer
 from torch import Tensor, nn
 
 from undemon.config import (
@@ -54,7 +54,7 @@ from undemon.config import (
     validate_model_config,
 )
 from undemon.errors import UndemonError
-from undemon.eval.depth import DepthMetrics, disparity_to_depth_at_gt, post_process_disparity
+from undemon.eval.metrics import DepthMetrics
 from undemon.eval.pose import PoseMetrics, window_from_sources, window_snippet
 from undemon.geometry import (
     disp_to_depth,
@@ -65,6 +65,7 @@ from undemon.geometry import (
     pyramid_intrinsics,
     warp_horizontal,
 )
+from undemon.inference import disparity_to_depth_at_gt, predict_disparity
 from undemon.losses import appearance_loss, lr_consistency_loss, smoothness_loss, smoothness_weight
 from undemon.nets import DISNet, DispNet, PoseNet
 
@@ -107,10 +108,8 @@ class _LossFunctions:
     ``speed.compile_losses``.
 
     The warps (``warp_horizontal``, and through it ``lr_consistency_loss``) stay eager: inductor
-    decomposes ``grid_sample`` into gathers and falls back to the eager backward, which made them
-    slower compiled (``warp_horizontal → compiled`` in the ``train.prototypes`` of
-    ``benchmarks/results.json``: 0.5x and 0.83x in two runs; the left-right term 3.6 vs 3.1 ms at
-    ``8,1,64,128``).
+    decomposes ``grid_sample`` into gathers and falls back to the eager backward, which measured slower
+    compiled (benchmarks/README.md).
     """
 
     def __init__(self, speed: SpeedConfig) -> None:
@@ -286,16 +285,26 @@ class UnDEMoN(LightningModule):
         logs["total"] = total.detach()
         return total, logs
 
+    def _attached_trainer(self) -> Trainer | None:
+        """The Trainer this module runs under, or ``None`` (a module used on its own, e.g. in tests)."""
+        try:
+            return self.trainer
+        except RuntimeError:  # Lightning: "... is not attached to a `Trainer`"
+            return None
+
     def _logging_this_step(self) -> bool:
         """Whether the logger writes this training step's ``on_step`` values (always without a trainer).
 
-        The same test Lightning's own ``LearningRateMonitor`` makes (every ``log_every_n_steps``-th step,
-        or when the trainer is stopping); values logged on other steps never reach the logger.
+        Lightning writes the values logged during optimizer step ``n + 1`` (``global_step`` = ``n`` while
+        it runs) when ``n + 1`` is a multiple of ``log_every_n_steps``, or when the trainer is stopping;
+        values logged on other steps never reach the logger.
         """
-        trainer = self._trainer
+        trainer = self._attached_trainer()
         if trainer is None or not trainer.training:
             return True
-        return bool(trainer.fast_dev_run) or trainer._logger_connector.should_update_logs
+        if trainer.fast_dev_run or trainer.should_stop:
+            return True
+        return (trainer.global_step + 1) % max(1, trainer.log_every_n_steps) == 0
 
     def _source_transforms(self, batch: Mapping[str, Any], dtype: torch.dtype) -> Tensor:
         """PoseNet's ``T_{t→source_i}`` ``B,S,4,4`` (in ``dtype``) for the batch's snippet: input
@@ -354,9 +363,10 @@ class UnDEMoN(LightningModule):
         total, logs = self.compute_losses(batch)
         # The one deliberate host sync of the step: skipping needs to know on the host.
         finite = bool(torch.isfinite(total))
-        if self._trainer is not None and self._trainer.world_size > 1:
+        trainer = self._attached_trainer()
+        if trainer is not None and trainer.world_size > 1:
             # All ranks must agree to skip, or DDP's gradient all-reduce would hang.
-            finite = self._trainer.strategy.reduce_boolean_decision(finite, all=True)
+            finite = trainer.strategy.reduce_boolean_decision(finite, all=True)
         if not finite:
             self._nonfinite_in_row += 1
             indices = batch.get("index")
@@ -423,10 +433,7 @@ class UnDEMoN(LightningModule):
         self.log_dict(curves, on_step=False, on_epoch=True, sync_dist=True, batch_size=left.shape[0])
 
     def _update_depth_metrics(self, batch: Mapping[str, Any], d0: Tensor, metric: DepthMetrics) -> None:
-        disp = d0[:, 0]
-        if self.cfg.metrics.post_process:
-            # The flipped image's *left* disparity, flipped back inside post_process_disparity.
-            disp = post_process_disparity(disp, self.dispnet(batch["left"].flip(-1))[0][:, 0])
+        disp = predict_disparity(self.dispnet, batch["left"], self.cfg.metrics.post_process, disp=d0[:, 0])
         preds = []
         for i, gt in enumerate(batch["gt_depth"]):
             preds.append(
@@ -514,7 +521,7 @@ class UnDEMoN(LightningModule):
         Lightning's estimate)."""
         if self.cfg.optim.total_steps is not None:
             return int(self.cfg.optim.total_steps)
-        trainer = self._trainer
+        trainer = self._attached_trainer()
         if trainer is None:
             raise UndemonError("set model.optim.total_steps to build the lr schedule without a Trainer")
         if trainer.max_steps is not None and trainer.max_steps > 0:

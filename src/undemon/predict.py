@@ -52,13 +52,14 @@ import torch
 import torch.nn.functional as F
 from PIL import Image, ImageSequence, UnidentifiedImageError
 from rich.progress import Progress
-from torch import Tensor, nn
+from torch import nn
 
 from undemon.checkpoint import build_dispnet
-from undemon.data.kitti import image_to_tensor, load_cam_to_cam_calib, read_image
 from undemon.errors import ConfigError, DataError
-from undemon.eval.depth import post_process_disparity
+from undemon.inference import disparity_to_depth, predict_disparity, resolve_device
 from undemon.io import atomic_open
+from undemon.kitti.calib import load_cam_to_cam_calib
+from undemon.kitti.files import image_to_tensor, read_image, write_uint16_png
 from undemon.viz import colorize, save_png
 
 log = logging.getLogger(__name__)
@@ -66,9 +67,6 @@ log = logging.getLogger(__name__)
 IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".jpg", ".jpeg")
 FRAME_STACK_SUFFIXES: tuple[str, ...] = (".gif", ".tif", ".tiff")
 VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".avi", ".mov", ".mkv", ".webm")
-#: KITTI 16-bit depth PNGs store metres·256.
-DEPTH_PNG_SCALE = 256.0
-UINT16_MAX = 65535
 Device = Literal["auto", "cpu", "cuda"]
 
 
@@ -171,28 +169,6 @@ def iter_frames(path: Path, stem: str) -> Iterator[Frame]:
 # --------------------------------------------------------------------------------------------------
 
 
-@torch.inference_mode()
-def predict_disparity(net: nn.Module, images: Tensor, post_process: bool = False) -> Tensor:
-    """Left disparity of the finest scale: ``B,3,h,w`` images at the network size -> ``B,1,h,w``
-    (fraction of the width), optionally with monodepth's flip post-processing
-    (:func:`undemon.eval.depth.post_process_disparity`; one forward pass of a ``2B`` batch)."""
-    if not post_process:
-        return net(images)[0][:, :1]
-    both = net(torch.cat((images, images.flip(-1))))[0][:, 0]  # 2B,h,w
-    return post_process_disparity(both[: len(images)], both[len(images) :])[:, None]
-
-
-def resolve_device(device: str) -> torch.device:
-    """``auto`` -> CUDA when available, else CPU; ``cuda`` without a GPU is a ConfigError."""
-    if device not in ("auto", "cpu", "cuda"):
-        raise ConfigError("device", f"expected auto, cpu or cuda, got {device!r}")
-    if device == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("device", "cuda was requested but no CUDA device is available")
-    return torch.device(
-        "cuda" if device == "cuda" or (device == "auto" and torch.cuda.is_available()) else "cpu"
-    )
-
-
 def focal_fraction(train_fx: float, focal: float | None, calib: str | Path | None) -> Callable[[int], float]:
     """A function ``W_input -> focal / W_input`` (the focal length as a fraction of the image width).
 
@@ -220,20 +196,6 @@ def focal_fraction(train_fx: float, focal: float | None, calib: str | Path | Non
 # --------------------------------------------------------------------------------------------------
 
 
-def depth_from_disparity(disp: np.ndarray, focal_over_width: float, baseline: float) -> np.ndarray:
-    """``H,W`` disparity (fraction of the width) -> ``H,W`` float32 depth in metres, 0 where invalid."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        depth = focal_over_width * baseline / disp
-    return np.where(np.isfinite(depth) & (disp > 0), depth, 0.0).astype(np.float32)
-
-
-def depth_to_uint16(depth: np.ndarray) -> np.ndarray:
-    """KITTI 16-bit depth: ``round(depth·256)``; valid pixels are clipped to ``[1, 65535]`` so that none
-    reads as 0 (= invalid), and beyond 65535/256 ≈ 256 m saturate instead of wrapping around."""
-    encoded = np.clip(np.round(depth * DEPTH_PNG_SCALE), 1, UINT16_MAX)
-    return np.where(depth > 0, encoded, 0).astype(np.uint16)
-
-
 def write_outputs(output: Path, stem: str, disp: np.ndarray, depth: np.ndarray, save_npy: bool) -> None:
     """Write the colour disparity PNG, the 16-bit depth PNG and optionally both ``.npy`` (``H,W`` each).
 
@@ -241,8 +203,7 @@ def write_outputs(output: Path, stem: str, disp: np.ndarray, depth: np.ndarray, 
     output that looks complete.
     """
     save_png(output / f"{stem}_disp.png", colorize(torch.from_numpy(disp)))
-    with atomic_open(output / f"{stem}_depth.png") as handle:
-        Image.fromarray(depth_to_uint16(depth)).save(handle, format="PNG")
+    write_uint16_png(output / f"{stem}_depth.png", depth)
     if save_npy:
         for name, array in (("disp", disp), ("depth", depth)):
             with atomic_open(output / f"{stem}_{name}.npy") as handle:
@@ -255,12 +216,13 @@ def predict_batch(
     """Left disparity of each frame at its own size: ``H_i,W_i`` float32 arrays (fraction of the width).
 
     Every frame is resized to the network ``size = (h, w)`` with the training pipeline's area filter
-    (:func:`undemon.data.kitti.image_to_tensor`), so frames of any sizes share one batch; the prediction
+    (:func:`undemon.kitti.files.image_to_tensor`), so frames of any sizes share one batch; the prediction
     is resized back bilinearly (``align_corners=False``: pixels are areas, as everywhere in the project).
     The disparity is a fraction of the width, so its values need no rescaling.
     """
     images = torch.stack([image_to_tensor(frame.image, size) for frame in frames]).to(device)
-    disps = predict_disparity(net, images, post_process)  # B,1,h,w
+    with torch.inference_mode():
+        disps = predict_disparity(net, images, post_process)[:, None]  # B,1,h,w
     out = []
     for frame, disp in zip(frames, disps, strict=True):
         full = F.interpolate(
@@ -326,7 +288,9 @@ def run(
             for frame, disp in zip(
                 pending, predict_batch(net, pending, size, torch_device, post_process), strict=True
             ):
-                depth = depth_from_disparity(disp, to_fraction(frame.image.width), stereo_baseline)
+                depth = disparity_to_depth(
+                    torch.from_numpy(disp), to_fraction(frame.image.width), stereo_baseline, width=1
+                ).numpy()
                 write_outputs(output, frame.name, disp, depth, save_npy)
                 result.written.append(frame.name)
                 bar.advance(task)

@@ -18,13 +18,11 @@ What one run does, in order:
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,18 +33,18 @@ from lightning.pytorch.callbacks import ModelCheckpoint, ProgressBar, RichProgre
 from lightning.pytorch.loggers import Logger, TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
 
-from undemon.config import ModelConfig, dataclass_to_dict, to_dataclass, validate_train_config
-from undemon.data.datamodule import DataConfig, KittiDataModule
+from undemon.config import DataConfig, ModelConfig, dataclass_to_dict, to_dataclass, validate_train_config
+from undemon.data.datamodule import KittiDataModule
 from undemon.errors import ConfigError
-from undemon.eval.depth import METRIC_NAMES, DepthMetrics, resize_mean_depth, train_set_mean_depth
-from undemon.eval.pose import POSE_METRIC_NAMES
-from undemon.io import atomic_write_text
+from undemon.eval.baseline import train_set_mean_baseline
+from undemon.io import atomic_write_json
 from undemon.model import UnDEMoN
+from undemon.report import DEPTH_METRIC_NAMES, POSE_METRIC_NAMES, MachineUsage, rich_table
 from undemon.resilience import AtomicCheckpointIO, RNGStateCallback
 
 log = logging.getLogger(__name__)
 
-__all__ = ["METRICS_FILE", "compute_baseline", "resume_argv", "run", "write_json_atomic"]
+__all__ = ["METRICS_FILE", "resume_argv", "run"]
 
 #: File written into the run directory at the end of a run.
 METRICS_FILE = "metrics.json"
@@ -55,16 +53,6 @@ CHECKPOINT_DIR = "checkpoints"
 LAST_CKPT = "last.ckpt"
 #: Overrides that must not be replayed when resuming (they would start another run or sweep).
 _NOT_REPLAYED = ("resume", "hparams_search", "hydra")
-
-METRIC_LABELS = {
-    "abs_rel": "Abs Rel",
-    "sq_rel": "Sq Rel",
-    "rmse": "RMSE",
-    "rmse_log": "RMSE log",
-    "a1": "δ<1.25",
-    "a2": "δ<1.25²",
-    "a3": "δ<1.25³",
-}
 
 
 # ------------------------------------------------------------------------------------------ resume
@@ -199,94 +187,19 @@ def build(cfg: DictConfig) -> tuple[KittiDataModule, UnDEMoN, Trainer]:
     return datamodule, model, trainer
 
 
-# ---------------------------------------------------------------------------------------- baseline
-def _gt_depth_maps(
-    datamodule: KittiDataModule, stage: str, max_images: int | None = None
-) -> list[torch.Tensor]:
-    """Ground-truth depth maps ``[H_i, W_i]`` of a split, without decoding the images."""
-    if stage not in datamodule.datasets:
-        datamodule.setup("fit" if stage in ("train", "val") else "test")
-    dataset = datamodule.datasets[stage]
-    indices = range(len(dataset))
-    if max_images is not None and len(dataset) > max_images:
-        step = len(dataset) / max_images
-        indices = [int(i * step) for i in range(max_images)]
-    getter = getattr(dataset, "gt_depth", None)
-    maps = []
-    for i in indices:
-        if getter is not None:
-            gt = getter(i)
-        else:
-            entry = dataset.entries[i]
-            calib = dataset.calib(entry)
-            native = dataset._native_size(dataset._resolve(entry, entry.cam, 0), calib)
-            gt = dataset.ground_truth(entry, calib, native).get("gt_depth")
-        if gt is None:
-            raise ConfigError(f"data.{stage}_split", "the split has no ground-truth depth for the baseline")
-        maps.append(gt)
-    return maps
-
-
-def compute_baseline(
-    datamodule: KittiDataModule, metrics_cfg: Any, max_train_images: int | None = 2000
-) -> dict[str, float]:
-    """The paper's "train set mean" row: the per-pixel mean of the training ground truth, resized to
-    each test image, scored with the same :class:`DepthMetrics` as the model.
-
-    Training maps of another size than the first are resized (nearest) to it, which keeps sparse LiDAR
-    samples unblurred; at most ``max_train_images`` evenly spaced training images are averaged.
-    """
-    train_maps = _gt_depth_maps(datamodule, "train", max_train_images)
-    shape = tuple(train_maps[0].shape[-2:])
-    same = [
-        m
-        if tuple(m.shape[-2:]) == shape
-        else torch.nn.functional.interpolate(m[None, None], size=shape, mode="nearest")[0, 0]
-        for m in train_maps
-    ]
-    mean = train_set_mean_depth(same, metrics_cfg.min_depth, metrics_cfg.max_depth)
-    metric = DepthMetrics(
-        crop=metrics_cfg.crop,
-        min_depth=metrics_cfg.min_depth,
-        max_depth=metrics_cfg.max_depth,
-        median_scaling=metrics_cfg.median_scaling,
-    )
-    test_maps = _gt_depth_maps(datamodule, "test")
-    metric.update([resize_mean_depth(mean, tuple(gt.shape[-2:])) for gt in test_maps], test_maps)
-    return {k: float(v) for k, v in metric.compute().items()}
-
-
 # ----------------------------------------------------------------------------------------- outputs
-def write_json_atomic(path: Path, payload: Mapping[str, Any]) -> None:
-    """Write ``payload`` as JSON atomically (:func:`undemon.io.atomic_write_text`)."""
-    atomic_write_text(path, json.dumps(payload, indent=2, sort_keys=False) + "\n")
-
-
 #: Pose metrics of odometry validation/test (means and stds over snippets), after the depth metrics.
 POSE_LOG_NAMES: tuple[str, ...] = tuple(n + s for n in POSE_METRIC_NAMES for s in ("", "_std"))
 
 
 def _stage_metrics(callback_metrics: Mapping[str, Any], stage: str) -> dict[str, float]:
-    """The stage's logged depth metrics (raw, stereo2015 data) or pose metrics (odometry data)."""
+    """The stage's logged depth metrics (raw, kitti_stereo data) or pose metrics (odometry data)."""
     out = {}
-    for name in (*METRIC_NAMES, *POSE_LOG_NAMES):
+    for name in (*DEPTH_METRIC_NAMES, *POSE_LOG_NAMES):
         value = callback_metrics.get(f"{stage}/{name}")
         if value is not None:
             out[name] = finite_or_none(float(value))
     return out
-
-
-def format_table(rows: Mapping[str, Mapping[str, float]]) -> Any:
-    """A rich Table of depth metrics, one row per entry (lower is better except the δ columns)."""
-    from rich.table import Table
-
-    table = Table(title="Depth evaluation (test split)")
-    table.add_column("", no_wrap=True)
-    for name in METRIC_NAMES:
-        table.add_column(METRIC_LABELS[name], justify="right")
-    for label, values in rows.items():
-        table.add_row(label, *(f"{values[n]:.4f}" if n in values else "-" for n in METRIC_NAMES))
-    return table
 
 
 def _report(result: Mapping[str, Any], tb_dir: str | None) -> None:
@@ -300,8 +213,8 @@ def _report(result: Mapping[str, Any], tb_dir: str | None) -> None:
     if result.get("baseline"):
         rows["train set mean"] = result["baseline"]
     test, base = result.get("test") or {}, result.get("baseline") or {}
-    if rows and any(name in test for name in METRIC_NAMES):
-        console.print(format_table(rows))
+    if rows and any(name in test for name in DEPTH_METRIC_NAMES):
+        console.print(rich_table("Depth evaluation (test split)", rows, DEPTH_METRIC_NAMES))
     if "ate_aligned" in test:
         console.print(
             f"snippet pose error: ATE {test['ate_aligned']:.4f} (scale-aligned), "
@@ -384,7 +297,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         "nets": list(cfg.model.nets),
         "seed": int(cfg.seed),
         # How val/test were measured (the baseline row uses the same crop, caps and ground truth).
-        "protocol": {**dataclass_to_dict(model.cfg.metrics), "gt_source": cfg.data.gt_source},
+        "protocol": {**dataclass_to_dict(model.cfg.metrics), "gt_source": datamodule.config.gt_source},
         "steps": _trained_steps(trainer, last),
         "seconds": None,
         "data_seconds": round(data_seconds, 2),
@@ -404,52 +317,18 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         result["test"] = _stage_metrics(trainer.callback_metrics, "test")
         # The train-set-mean row is a depth baseline: odometry data has no depth to average.
         if cfg.baseline and trainer.is_global_zero and datamodule.config.mode != "odometry":
-            result["baseline"] = compute_baseline(datamodule, model.cfg.metrics)
+            datamodule.setup("fit")
+            datamodule.setup("test")
+            result["baseline"] = train_set_mean_baseline(
+                datamodule.datasets["train"], datamodule.datasets["test"], model.cfg.metrics
+            )
     result["seconds"] = round(time.perf_counter() - start, 2)
     result["machine"] = usage_start.since()
     if trainer.is_global_zero:
         if cfg.test:
-            write_json_atomic(out_dir / METRICS_FILE, result)
+            atomic_write_json(out_dir / METRICS_FILE, result)
         _report(result, tb_dir)
     return result
-
-
-@dataclass(frozen=True)
-class MachineUsage:
-    """CPU seconds of this process (and its finished children: data workers, generators) and the
-    machine's CPU tick counters, so a wall time can be read against how much CPU the run actually got."""
-
-    cpu_seconds: float
-    #: ``(steal, total)`` clock ticks of all CPUs from ``/proc/stat``; ``None`` off Linux.
-    ticks: tuple[int, int] | None
-
-    @classmethod
-    def now(cls) -> MachineUsage:
-        import resource
-
-        cpu = sum(
-            getattr(resource.getrusage(who), field)
-            for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
-            for field in ("ru_utime", "ru_stime")
-        )
-        try:  # Linux: "cpu user nice system idle iowait irq softirq steal ..." in clock ticks
-            fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-            return cls(cpu, (fields[7], sum(fields[:8])))
-        except (OSError, ValueError, IndexError):
-            return cls(cpu, None)
-
-    def since(self) -> dict[str, Any]:
-        """``cpu_seconds`` used since this snapshot, ``cores``, and ``steal_fraction``: the share of the
-        machine's CPU time the hypervisor gave to other guests meanwhile (``None`` off Linux)."""
-        end = MachineUsage.now()
-        steal = None
-        if self.ticks is not None and end.ticks is not None:
-            steal = round((end.ticks[0] - self.ticks[0]) / max(1, end.ticks[1] - self.ticks[1]), 3)
-        return {
-            "cpu_seconds": round(end.cpu_seconds - self.cpu_seconds, 1),
-            "cores": os.cpu_count(),
-            "steal_fraction": steal,
-        }
 
 
 def finite_or_none(value: float) -> float | None:

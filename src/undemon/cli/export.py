@@ -27,34 +27,19 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import MISSING, OmegaConf
+from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 from torch import Tensor, nn
 
 from undemon.checkpoint import build_dispnet
+from undemon.config import ExportConfig, check_network_size, config_error
 from undemon.errors import ConfigError, UndemonError
 from undemon.io import atomic_path
-from undemon.nets.layers import SIZE_MULTIPLE
 
 #: Largest accepted absolute difference between the exported model and PyTorch.
 TOLERANCE = 1e-4
 FORMATS: tuple[str, ...] = ("onnx", "torchscript")
 SUFFIXES: dict[str, str] = {"onnx": ".onnx", "torchscript": ".pt"}
-
-
-@dataclass
-class ExportConfig:
-    """The ``key=value`` arguments of ``undemon-export``."""
-
-    ckpt_path: str = MISSING
-    format: str = "onnx"
-    #: default: next to the checkpoint, ``<ckpt stem>_dispnet.onnx`` / ``.pt``
-    output: str | None = None
-    #: default: the training size from the checkpoint
-    height: int | None = None
-    width: int | None = None
-    all_scales: bool = False
-    opset: int = 17
 
 
 @dataclass(frozen=True)
@@ -157,12 +142,6 @@ def export_torchscript(module: DisparityExport, path: Path, height: int, width: 
     return worst
 
 
-def _check_size(key: str, value: int) -> int:
-    if value <= 0 or value % SIZE_MULTIPLE:
-        raise ConfigError(key, f"must be a positive multiple of {SIZE_MULTIPLE}, got {value}")
-    return value
-
-
 def export(
     ckpt_path: str | Path,
     format: str = "onnx",
@@ -187,8 +166,8 @@ def export(
     if opset < 17:
         raise ConfigError("opset", f"must be at least 17, got {opset}")
     net, hparams = build_dispnet(ckpt_path)
-    height = _check_size("height", int(hparams["height"]) if height is None else height)
-    width = _check_size("width", int(hparams["width"]) if width is None else width)
+    height = check_network_size("height", int(hparams["height"]) if height is None else height)
+    width = check_network_size("width", int(hparams["width"]) if width is None else width)
     module = DisparityExport(net, all_scales).eval()
     ckpt_path = Path(ckpt_path)
     target = (
@@ -218,8 +197,7 @@ def parse_args(argv: Sequence[str]) -> ExportConfig:
         cfg = OmegaConf.merge(OmegaConf.structured(ExportConfig), OmegaConf.from_dotlist(list(argv)))
         return OmegaConf.to_object(cfg)  # type: ignore[return-value]
     except OmegaConfBaseException as err:
-        key = getattr(err, "full_key", None) or getattr(err, "key", None) or "?"
-        raise ConfigError(str(key), str(err).splitlines()[0]) from None
+        raise config_error(err) from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:

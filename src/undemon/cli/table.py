@@ -20,16 +20,13 @@ The table goes to stdout and to ``ablation_table.md`` / ``ablation_table.csv`` i
 folder without runs is an error that names the file; nothing is skipped silently: a Hydra job folder
 without ``metrics.json`` (a failed or unfinished job) is named in a warning on stderr.
 
-This module also holds the table helpers shared with :class:`undemon.callbacks.MetricTable` (metric
-order and labels, markdown rendering); it only needs the standard library and
-omegaconf, so the CLI starts fast.
+Metric names, labels and the markdown/CSV writers are :mod:`undemon.report`'s; this module needs only the
+standard library and omegaconf, so the CLI starts fast.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import math
 import statistics
@@ -43,20 +40,7 @@ from omegaconf import ListConfig, OmegaConf
 
 from undemon.errors import DataError, UndemonError
 from undemon.io import atomic_write_text
-
-DEPTH_METRICS: Final[tuple[tuple[str, str], ...]] = (
-    ("abs_rel", "Abs Rel"),
-    ("sq_rel", "Sq Rel"),
-    ("rmse", "RMSE"),
-    ("rmse_log", "RMSE log"),
-    ("a1", "δ<1.25"),
-    ("a2", "δ<1.25²"),
-    ("a3", "δ<1.25³"),
-)
-"""``(key, column label)`` of the depth metrics in the paper's column order."""
-
-HIGHER_IS_BETTER: Final[frozenset[str]] = frozenset({"a1", "a2", "a3"})
-"""Accuracy metrics; the others are errors (lower is better)."""
+from undemon.report import DEPTH_METRIC_NAMES, HIGHER_IS_BETTER, csv_text, label, markdown_table
 
 MODELS: Final[tuple[tuple[str, str], ...]] = (
     ("d", "Ours D"),
@@ -67,19 +51,6 @@ MODELS: Final[tuple[tuple[str, str], ...]] = (
 
 BASELINE_LABEL: Final[str] = "Train set mean"
 OUTPUT_STEM: Final[str] = "ablation_table"
-
-
-def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    """GitHub-flavoured markdown table with columns padded to equal width (readable as plain text too).
-
-    Returns the table as lines joined by ``\\n``, with a trailing newline.
-    """
-    widths = [max(len(str(c)) for c in column) for column in zip(header, *rows, strict=True)]
-
-    def line(cells: Sequence[str]) -> str:
-        return "| " + " | ".join(str(c).ljust(w) for c, w in zip(cells, widths, strict=True)) + " |"
-
-    return "\n".join([line(header), line(["-" * w for w in widths]), *map(line, rows)]) + "\n"
 
 
 # ----------------------------------------------------------------------------------------------- runs
@@ -100,10 +71,10 @@ def _metric_block(path: Path, data: Mapping[str, Any], section: str) -> dict[str
     block = data.get(section)
     if not isinstance(block, Mapping):
         raise DataError(
-            path, f"expected an object under '{section}' with keys {', '.join(k for k, _ in DEPTH_METRICS)}"
+            path, f"expected an object under '{section}' with keys {', '.join(DEPTH_METRIC_NAMES)}"
         )
     values: dict[str, float] = {}
-    for key, _ in DEPTH_METRICS:
+    for key in DEPTH_METRIC_NAMES:
         value = block.get(key)
         # bool is an int subclass; "true" is never a metric value.
         if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
@@ -225,8 +196,8 @@ class Row:
 def _row(
     label: str, model: str, supervision: str, runs: Sequence[Run], blocks: Sequence[dict[str, float]]
 ) -> Row:
-    mean = {k: statistics.fmean(b[k] for b in blocks) for k, _ in DEPTH_METRICS}
-    std = {k: statistics.stdev(b[k] for b in blocks) if len(blocks) > 1 else None for k, _ in DEPTH_METRICS}
+    mean = {k: statistics.fmean(b[k] for b in blocks) for k in DEPTH_METRIC_NAMES}
+    std = {k: statistics.stdev(b[k] for b in blocks) if len(blocks) > 1 else None for k in DEPTH_METRIC_NAMES}
     return Row(label, model, supervision, len(runs), tuple(sorted({r.seed for r in runs})), mean, std)
 
 
@@ -238,10 +209,10 @@ def summarise(runs: Sequence[Run]) -> list[Row]:
     trained on stereo pairs / monocular sequences (MS).
     """
     rows = [_row(BASELINE_LABEL, "", "D", runs, [r.baseline for r in runs])]
-    for model, label in MODELS:
+    for model, row_label in MODELS:
         group = [r for r in runs if r.model == model]
         if group:
-            rows.append(_row(label, model, "MS", group, [r.test for r in group]))
+            rows.append(_row(row_label, model, "MS", group, [r.test for r in group]))
     return rows
 
 
@@ -253,18 +224,18 @@ def format_cell(mean: float, std: float | None) -> str:
 def _best(rows: Sequence[Row]) -> dict[str, float]:
     """Best model mean per metric (the paper sets it in bold); the baseline row does not compete."""
     models = [r for r in rows if r.model]
-    pick = {k: (max if k in HIGHER_IS_BETTER else min) for k, _ in DEPTH_METRICS}
+    pick = {k: (max if k in HIGHER_IS_BETTER else min) for k in DEPTH_METRIC_NAMES}
     return {k: pick[k](r.mean[k] for r in models) for k in pick} if len(models) > 1 else {}
 
 
 def render_markdown(rows: Sequence[Row]) -> str:
     """The paper's Table 1 layout; the best model value of each column is bold."""
     best = _best(rows)
-    header = ["Method", "Supervision", "Runs", *(label for _, label in DEPTH_METRICS)]
+    header = ["Method", "Supervision", "Runs", *(label(k) for k in DEPTH_METRIC_NAMES)]
     body = []
     for row in rows:
         cells = []
-        for key, _ in DEPTH_METRICS:
+        for key in DEPTH_METRIC_NAMES:
             cell = format_cell(row.mean[key], row.std[key])
             cells.append(f"**{cell}**" if row.model and best.get(key) == row.mean[key] else cell)
         body.append([row.label, row.supervision, str(row.n_runs), *cells])
@@ -274,28 +245,30 @@ def render_markdown(rows: Sequence[Row]) -> str:
 def render_csv(rows: Sequence[Row]) -> str:
     """One line per row: ``<metric>_mean`` / ``<metric>_std`` columns to 10 significant digits (std empty
     for a single run) and the distinct seeds as ``0;1;2``."""
-    out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(
+    header = [
+        "method",
+        "model",
+        "supervision",
+        "n_runs",
+        "seeds",
+        *(f"{k}_{s}" for k in DEPTH_METRIC_NAMES for s in ("mean", "std")),
+    ]
+    body = [
         [
-            "method",
-            "model",
-            "supervision",
-            "n_runs",
-            "seeds",
-            *(f"{k}_{s}" for k, _ in DEPTH_METRICS for s in ("mean", "std")),
+            row.label,
+            row.model,
+            row.supervision,
+            row.n_runs,
+            ";".join(map(str, row.seeds)),
+            *(
+                v
+                for k in DEPTH_METRIC_NAMES
+                for v in (f"{row.mean[k]:.10g}", "" if row.std[k] is None else f"{row.std[k]:.10g}")
+            ),
         ]
-    )
-    for row in rows:
-        stats = [
-            v
-            for k, _ in DEPTH_METRICS
-            for v in (f"{row.mean[k]:.10g}", "" if row.std[k] is None else f"{row.std[k]:.10g}")
-        ]
-        writer.writerow(
-            [row.label, row.model, row.supervision, row.n_runs, ";".join(map(str, row.seeds)), *stats]
-        )
-    return out.getvalue()
+        for row in rows
+    ]
+    return csv_text(header, body)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -28,62 +28,19 @@ batch, so a seed fixes the augmentation on any device.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from undemon.errors import ConfigError
+from undemon.config import AugmentConfig
 
 #: Batch keys holding images of the sample (``B,3,H,W`` or ``B,S,3,H,W``).
 IMAGE_KEYS = ("left", "right", "sources", "sources_right")
 #: Keys the augmenter cannot transform consistently (their geometry would no longer match the images).
 _GT_KEYS = ("gt_depth", "gt_disp", "gt_poses")
-
-
-@dataclass
-class AugmentConfig:
-    """Probabilities and ranges of :class:`Augmenter` (defaults = the paper)."""
-
-    enabled: bool = True
-    flip_p: float = 0.5
-    crop_p: float = 0.5
-    crop_scale: tuple[float, float] = (0.8, 1.0)
-    color_p: float = 0.5
-    gamma: tuple[float, float] = (0.8, 1.2)
-    brightness: tuple[float, float] = (0.5, 2.0)
-    color: tuple[float, float] = (0.8, 1.2)
-
-    def __post_init__(self) -> None:
-        # OmegaConf / YAML hand over lists: store tuples so the config is hashable and printable as-is.
-        for name in ("crop_scale", "gamma", "brightness", "color"):
-            setattr(self, name, tuple(getattr(self, name)))
-
-    def validate(self, prefix: str = "data.augment") -> None:
-        """Raise :class:`ConfigError` (naming ``prefix.<field>``) for a value that cannot work."""
-        for name in ("flip_p", "crop_p", "color_p"):
-            p = getattr(self, name)
-            if not 0.0 <= p <= 1.0:
-                raise ConfigError(f"{prefix}.{name}", f"a probability in [0, 1] expected, got {p}")
-        for name in ("crop_scale", "gamma", "brightness", "color"):
-            value = getattr(self, name)
-            if len(value) != 2 or not 0.0 < value[0] <= value[1]:
-                raise ConfigError(
-                    f"{prefix}.{name}", f"a range [lo, hi] with 0 < lo <= hi expected, got {value}"
-                )
-        if self.crop_scale[1] > 1.0:
-            raise ConfigError(f"{prefix}.crop_scale", f"crop sizes are fractions <= 1, got {self.crop_scale}")
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any], prefix: str = "data.augment") -> AugmentConfig:
-        """Build from a plain mapping; an unknown key is a :class:`ConfigError`."""
-        known = {f.name for f in fields(cls)}
-        for key in values:
-            if key not in known:
-                raise ConfigError(f"{prefix}.{key}", f"unknown key (known: {sorted(known)})")
-        return cls(**values)
 
 
 @dataclass

@@ -7,15 +7,15 @@ Roots and splits
   and ``poses/``) or the stereo folder (see :mod:`undemon.data.stereo_folder`).
 * With ``synthetic: {preset, seed}``, ``root`` is the synthetic world's root; :meth:`prepare_data`
   generates it when missing (the generator caches a complete world) and the mode reads
-  ``root/raw``, ``root/stereo_2015`` or ``root/odometry``.
-* Split paths: absolute, ``pkg://<name>`` for a list shipped in ``undemon/data/splits`` (e.g.
+  ``root/raw``, ``root/kitti_stereo`` or ``root/odometry``.
+* Split paths: absolute, ``pkg://<name>`` for a list shipped in ``undemon/kitti/split_lists`` (e.g.
   ``pkg://eigen/test_files.txt``), or relative to the mode's dataset root. ``None`` takes the mode's
   default (:func:`default_splits`).
 
 Batches
 -------
-Loaders yield the sample dict of :class:`undemon.data.kitti.KittiStereoDataset` collated by
-:func:`undemon.data.kitti.collate`; :meth:`KittiDataModule.on_after_batch_transfer` then runs the
+Loaders yield the sample dict of :class:`undemon.data.datasets.KittiDataset` collated by
+:func:`undemon.data.datasets.collate`; :meth:`KittiDataModule.on_after_batch_transfer` then runs the
 :class:`~undemon.data.augment.Augmenter` on the device, for training batches only. ``batch_size`` is per
 device: under DDP every process loads ``batch_size`` samples (Lightning shards the data with a
 ``DistributedSampler``), so the effective batch is ``batch_size · devices · nodes``. Val/test images are
@@ -38,7 +38,6 @@ the interrupted epoch, augmented as they would have been.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -47,150 +46,43 @@ import torch
 from lightning.pytorch.overrides.distributed import UnrepeatedDistributedSampler
 from torch.utils.data import DataLoader
 
-from undemon.data.augment import AugmentConfig, Augmenter
-from undemon.data.kitti import (
-    IMAGE_EXTS,
-    SHIPPED_SPLITS_DIR,
+from undemon.config import DataConfig, to_dataclass
+from undemon.data.augment import Augmenter
+from undemon.data.datasets import (
+    KittiDataset,
     KittiOdometryDataset,
     KittiRawDataset,
     KittiStereo2015Dataset,
-    KittiStereoDataset,
     collate,
 )
 from undemon.data.stereo_folder import StereoFolderDataset
+from undemon.data.synthetic import SUBTREES, generate
 from undemon.errors import ConfigError
+from undemon.kitti.splits import PKG_PREFIX, resolve_split_path
 from undemon.resilience import ResumableDataLoader, ResumableSampler
 
-MODES = ("raw", "stereo2015", "odometry", "stereo_folder")
-GT_SOURCES = ("velodyne", "dense", "none")
-#: Size multiple the networks need (five stride-2 encoder stages).
-SIZE_MULTIPLE = 32
-#: Sub-folder of the synthetic world read by each mode.
-SYNTHETIC_SUBDIRS = {"raw": "raw", "stereo2015": "stereo_2015", "odometry": "odometry"}
-PKG_PREFIX = "pkg://"
 #: What :meth:`KittiDataModule.build_dataset` returns: every one has ``__len__`` and ``camera(index)``.
-SplitDataset = KittiStereoDataset | StereoFolderDataset
+SplitDataset = KittiDataset | StereoFolderDataset
 
 
-@dataclass
-class SyntheticConfig:
-    """Generate the synthetic world at ``root`` when missing (``undemon.data.synthetic.generate``)."""
-
-    preset: str = "default"
-    seed: int = 0
+def dataset_root(cfg: DataConfig) -> Path:
+    """The folder the mode's dataset reads: ``root``, or its sub-folder of the synthetic world."""
+    root = Path(cfg.root)
+    return root / SUBTREES[cfg.mode] if cfg.synthetic is not None else root
 
 
-@dataclass
-class DataConfig:
-    """Configuration of :class:`KittiDataModule` (``data`` group of the Hydra config).
+def split_path(cfg: DataConfig, stage: str) -> Path | None:
+    """The split file of ``stage`` (``train``/``val``/``test``) for a data config, or ``None`` when the
+    stage has none (resolved from the config alone: nothing is read or generated)."""
+    value = getattr(cfg, f"{stage}_split") or default_splits(cfg.mode, cfg.synthetic is not None)[stage]
+    return None if value is None else resolve_split_path(value, dataset_root(cfg))
 
-    Attributes:
-        root: dataset root (see the module docstring; the synthetic world's root with ``synthetic``).
-        mode: ``raw`` | ``stereo2015`` | ``odometry`` | ``stereo_folder``.
-        train_split, val_split, test_split: split lists (``None`` = :func:`default_splits`; a ``None``
-            default val/test split means no such loader).
-        height, width: network resolution, multiples of 32.
-        num_frames: temporal snippet length for training/validation (1 = stereo only, 2 = ``t, t+1``,
-            3 = ``t-1, t, t+1``; odometry also takes larger odd lengths).
-        test_num_frames: snippet length of the test loader; ``None`` = 1 for depth (raw, stereo2015,
-            stereo_folder) and ``num_frames`` for odometry (pose evaluation).
-        image_ext: ``png`` | ``jpg`` | ``auto`` (whichever exists, PNG first).
-        gt_source: raw-mode val/test depth GT: ``velodyne`` (protocol LiDAR GT), ``dense``
-            (``proj_depth/groundtruth``) or ``none``.
-        batch_size: samples per device and step (all loaders).
-        num_workers, pin_memory: DataLoader settings (pinning only when CUDA is available).
-        check_files: resolve every image of every split at setup, so a missing file fails at once.
-        cache_mb: decoded, resized images kept in memory per dataset and loader worker (LRU), in MB;
-            0 = decode every time. Worth it when the images at network size fit (the synthetic world).
-        augment: :class:`~undemon.data.augment.AugmentConfig` for training batches.
-        synthetic: :class:`SyntheticConfig`, or ``None`` for real data.
-    """
 
-    root: str = "data/synthetic"
-    mode: str = "raw"
-    train_split: str | None = None
-    val_split: str | None = None
-    test_split: str | None = None
-    height: int = 256
-    width: int = 512
-    num_frames: int = 3
-    test_num_frames: int | None = None
-    image_ext: str = "auto"
-    gt_source: str = "velodyne"
-    batch_size: int = 8
-    num_workers: int = 4
-    pin_memory: bool = True
-    check_files: bool = True
-    cache_mb: float = 0.0
-    augment: AugmentConfig = field(default_factory=AugmentConfig)
-    synthetic: SyntheticConfig | None = None
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any], prefix: str = "data") -> DataConfig:
-        """Build from a plain mapping (e.g. ``OmegaConf.to_container(cfg.data)``); unknown keys fail."""
-        known = {f.name for f in fields(cls)}
-        kwargs = dict(values)
-        for key in kwargs:
-            if key not in known:
-                raise ConfigError(f"{prefix}.{key}", f"unknown key (known: {sorted(known)})")
-        if isinstance(kwargs.get("augment"), Mapping):
-            kwargs["augment"] = AugmentConfig.from_dict(dict(kwargs["augment"]), f"{prefix}.augment")
-        if isinstance(kwargs.get("synthetic"), Mapping):
-            synthetic = dict(kwargs["synthetic"])
-            allowed = {f.name for f in fields(SyntheticConfig)}
-            for key in synthetic:
-                if key not in allowed:
-                    raise ConfigError(f"{prefix}.synthetic.{key}", f"unknown key (known: {sorted(allowed)})")
-            kwargs["synthetic"] = SyntheticConfig(**synthetic)
-        return cls(**kwargs)
-
-    def validate(self, prefix: str = "data") -> None:
-        """Raise :class:`ConfigError` naming the first key whose value cannot work."""
-        if self.mode not in MODES:
-            raise ConfigError(f"{prefix}.mode", f"expected one of {MODES}, got {self.mode!r}")
-        for key in ("height", "width"):
-            value = getattr(self, key)
-            if not isinstance(value, int) or value <= 0 or value % SIZE_MULTIPLE:
-                raise ConfigError(
-                    f"{prefix}.{key}", f"a positive multiple of {SIZE_MULTIPLE} expected, got {value}"
-                )
-        # Odometry snippets may be longer (SfMLearner's 5-frame pose evaluation); depth modes use <= 3.
-        allowed = "1, 2 or an odd number" if self.mode == "odometry" else "1, 2 or 3"
-        for key in ("num_frames", "test_num_frames"):
-            value = getattr(self, key)
-            if value is None and key == "test_num_frames":
-                continue
-            valid = isinstance(value, int) and value >= 1
-            valid = valid and (value <= 3 or (self.mode == "odometry" and value % 2 == 1))
-            if not valid:
-                raise ConfigError(f"{prefix}.{key}", f"{allowed} expected in {self.mode} mode, got {value}")
-        if self.image_ext not in (*IMAGE_EXTS, "auto"):
-            raise ConfigError(
-                f"{prefix}.image_ext", f"expected 'png', 'jpg' or 'auto', got {self.image_ext!r}"
-            )
-        if self.gt_source not in GT_SOURCES:
-            raise ConfigError(f"{prefix}.gt_source", f"expected one of {GT_SOURCES}, got {self.gt_source!r}")
-        if not isinstance(self.batch_size, int) or self.batch_size < 1:
-            raise ConfigError(f"{prefix}.batch_size", f"a positive integer expected, got {self.batch_size}")
-        if self.cache_mb < 0:
-            raise ConfigError(f"{prefix}.cache_mb", f"a size in MB >= 0 expected, got {self.cache_mb}")
-        if not isinstance(self.num_workers, int) or self.num_workers < 0:
-            raise ConfigError(
-                f"{prefix}.num_workers", f"a non-negative integer expected, got {self.num_workers}"
-            )
-        self.augment.validate(f"{prefix}.augment")
-        if self.synthetic is not None and self.mode not in SYNTHETIC_SUBDIRS:
-            raise ConfigError(f"{prefix}.synthetic", f"the synthetic world has no {self.mode!r} data")
-        if self.synthetic is None and not Path(self.root).is_dir():
-            raise ConfigError(
-                f"{prefix}.root", f"{self.root} does not exist (set data.synthetic to generate a world there)"
-            )
-
-    @property
-    def dataset_root(self) -> Path:
-        """The folder the mode's dataset reads (``root`` or its synthetic sub-folder)."""
-        root = Path(self.root)
-        return root / SYNTHETIC_SUBDIRS[self.mode] if self.synthetic is not None else root
+def prepare_synthetic_world(cfg: DataConfig) -> None:
+    """Generate the synthetic world at ``cfg.root`` when ``cfg.synthetic`` is set and the world is not
+    complete there yet (:func:`undemon.data.synthetic.generate` returns a complete one untouched)."""
+    if cfg.synthetic is not None:
+        generate(Path(cfg.root), preset=cfg.synthetic.preset, seed=cfg.synthetic.seed)
 
 
 def default_splits(mode: str, synthetic: bool) -> dict[str, str | None]:
@@ -199,7 +91,7 @@ def default_splits(mode: str, synthetic: bool) -> dict[str, str | None]:
     Synthetic world: raw ``splits/{train,val,test}_files.txt`` (in ``root/raw``), KITTI 2015
     ``test_files.txt`` for val and test, odometry ``{train,val}_files.txt`` and ``test_files_09.txt``
     (the ``tiny`` preset has no odometry train/val lists). Real KITTI: Eigen (``eigen_full`` train/val,
-    ``eigen`` test), ``kitti_stereo_2015/test_files.txt``, odometry sequence 09 for val/test. Stereo
+    ``eigen`` test), ``kitti_stereo/test_files.txt``, odometry sequence 09 for val/test. Stereo
     folder: every frame for training, no val/test. A mode without a default train split needs
     ``train_split`` set to train.
     """
@@ -208,7 +100,7 @@ def default_splits(mode: str, synthetic: bool) -> dict[str, str | None]:
     if synthetic:
         if mode == "raw":
             return {s: f"splits/{s}_files.txt" for s in ("train", "val", "test")}
-        if mode == "stereo2015":
+        if mode == "kitti_stereo":
             return {"train": None, "val": "test_files.txt", "test": "test_files.txt"}
         return {"train": "train_files.txt", "val": "val_files.txt", "test": "test_files_09.txt"}
     if mode == "raw":
@@ -217,10 +109,10 @@ def default_splits(mode: str, synthetic: bool) -> dict[str, str | None]:
             "val": f"{PKG_PREFIX}eigen_full/val_files.txt",
             "test": f"{PKG_PREFIX}eigen/test_files.txt",
         }
-    if mode == "stereo2015":
-        test = f"{PKG_PREFIX}kitti_stereo_2015/test_files.txt"
+    if mode == "kitti_stereo":
+        test = f"{PKG_PREFIX}kitti_stereo/test_files.txt"
         return {"train": None, "val": test, "test": test}
-    test = f"{PKG_PREFIX}odom/test_files_09.txt"
+    test = f"{PKG_PREFIX}odometry/test_files_09.txt"
     return {"train": None, "val": test, "test": test}
 
 
@@ -228,12 +120,12 @@ class KittiDataModule(pl.LightningDataModule):
     """Datasets, loaders and on-device augmentation for every data mode (see the module docstring).
 
     Args:
-        config: a :class:`DataConfig` or a mapping for :meth:`DataConfig.from_dict`; validated here.
+        config: a :class:`~undemon.config.DataConfig` or the equivalent mapping; validated here.
     """
 
     def __init__(self, config: DataConfig | Mapping[str, Any]) -> None:
         super().__init__()
-        self.config = config if isinstance(config, DataConfig) else DataConfig.from_dict(config)
+        self.config: DataConfig = to_dataclass(config, DataConfig, "data")
         self.config.validate()
         self.augmenter = Augmenter(self.config.augment)
         self.datasets: dict[str, SplitDataset] = {}
@@ -243,24 +135,16 @@ class KittiDataModule(pl.LightningDataModule):
 
     def prepare_data(self) -> None:
         """Generate the synthetic world when ``synthetic`` is set (no-op if it is complete)."""
-        if self.config.synthetic is not None:
-            # Imported here: only synthetic runs need the generator.
-            from undemon.data.synthetic import generate
+        prepare_synthetic_world(self.config)
 
-            generate(
-                Path(self.config.root), preset=self.config.synthetic.preset, seed=self.config.synthetic.seed
-            )
+    @property
+    def dataset_root(self) -> Path:
+        """The folder the mode's dataset reads (:func:`dataset_root`)."""
+        return dataset_root(self.config)
 
     def split_path(self, stage: str) -> Path | None:
         """The resolved split file of ``stage`` (``train``/``val``/``test``), or ``None`` when it has none."""
-        cfg = self.config
-        value = getattr(cfg, f"{stage}_split") or default_splits(cfg.mode, cfg.synthetic is not None)[stage]
-        if value is None:
-            return None
-        if value.startswith(PKG_PREFIX):
-            return SHIPPED_SPLITS_DIR / value[len(PKG_PREFIX) :]
-        path = Path(value)
-        return path if path.is_absolute() else cfg.dataset_root / path
+        return split_path(self.config, stage)
 
     def build_dataset(self, stage: str) -> SplitDataset | None:
         """The dataset of ``stage`` (``train``/``val``/``test``), or ``None`` when the stage has no split."""
@@ -273,11 +157,11 @@ class KittiDataModule(pl.LightningDataModule):
         if cfg.mode == "stereo_folder":
             if split is None and stage != "train":
                 return None
-            return StereoFolderDataset(cfg.dataset_root, cfg.height, cfg.width, num_frames, split)
+            return StereoFolderDataset(self.dataset_root, cfg.height, cfg.width, num_frames, split)
         if split is None:
             return None
         common: dict[str, Any] = {
-            "root": cfg.dataset_root,
+            "root": self.dataset_root,
             "split_file": split,
             "height": cfg.height,
             "width": cfg.width,
@@ -286,10 +170,10 @@ class KittiDataModule(pl.LightningDataModule):
             "with_gt": stage != "train",
             "cache_mb": cfg.cache_mb,
         }
-        dataset: KittiStereoDataset
+        dataset: KittiDataset
         if cfg.mode == "raw":
             dataset = KittiRawDataset(**common, gt_source=cfg.gt_source)  # type: ignore[arg-type]
-        elif cfg.mode == "stereo2015":
+        elif cfg.mode == "kitti_stereo":
             dataset = KittiStereo2015Dataset(**common)
         else:
             dataset = KittiOdometryDataset(**common)
@@ -299,8 +183,8 @@ class KittiDataModule(pl.LightningDataModule):
 
     def setup(self, stage: str | None = None) -> None:
         """Build the datasets a Lightning stage (``fit``/``validate``/``test``/``predict``) needs."""
-        if not self.config.dataset_root.is_dir():
-            raise ConfigError("data.root", f"{self.config.dataset_root} does not exist")
+        if not self.dataset_root.is_dir():
+            raise ConfigError("data.root", f"{self.dataset_root} does not exist")
         needed = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
         for name in needed.get(stage or "", ("train", "val", "test")):
             if name in self.datasets:
@@ -403,7 +287,7 @@ class KittiDataModule(pl.LightningDataModule):
         """Normalised intrinsics and baseline of the training data (first training sample).
 
         Returns ``fx = fx_px/W``, ``fy = fy_px/H``, ``cx = (cx_px + 0.5)/W``, ``cy = (cy_px + 0.5)/H``
-        (pixel-centre convention of :func:`undemon.data.kitti.scale_intrinsics`, so
+        (pixel-centre convention of :func:`undemon.data.datasets.scale_intrinsics`, so
         :func:`intrinsics_from_camera_info` gives the exact K at any size), ``baseline`` (m), and the
         training ``height``/``width``.
         """

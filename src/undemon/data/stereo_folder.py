@@ -19,7 +19,7 @@ that order (``t+1`` for 2 frames, ``t-1, t+1`` for 3). Without a split list the 
 that have every neighbour (the first/last ``num_frames // 2`` frames serve only as sources); a split list
 naming a frame without neighbours is an error.
 
-Samples have the keys of :class:`undemon.data.kitti.KittiStereoDataset` (no ground truth).
+Samples have the keys of :class:`undemon.data.datasets.KittiDataset` (no ground truth).
 """
 
 from __future__ import annotations
@@ -32,15 +32,10 @@ import yaml
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from undemon.data.kitti import (
-    image_to_tensor,
-    read_calib_file,
-    read_image,
-    read_image_size,
-    scale_intrinsics,
-    source_offsets,
-)
+from undemon.data.datasets import scale_intrinsics, source_offsets
 from undemon.errors import DataError
+from undemon.kitti.calib import read_calib_file
+from undemon.kitti.files import image_to_tensor, read_image, read_image_size
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 _CALIB_KEYS = {"focal": True, "baseline": True, "cx": False, "cy": False}  # key -> required

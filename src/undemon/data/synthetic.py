@@ -8,9 +8,9 @@ KITTI-like rig and writes, under ``root`` (layout in docs/design.md):
   ``calib_cam_to_cam.txt`` / ``calib_velo_to_cam.txt``, and ``splits/{train,val,test}_files.txt`` in the
   monodepth2 format. Test drives are disjoint from the train/val drives; train/val frames have both
   temporal neighbours in their drive.
-* ``stereo_2015/training/``: KITTI 2015 stereo pairs ``image_2|image_3/NNNNNN_10.png``, ``disp_occ_0``
+* ``kitti_stereo/training/``: KITTI 2015 stereo pairs ``image_2|image_3/NNNNNN_10.png``, ``disp_occ_0``
   (every surface pixel) and ``disp_noc_0`` (pixels also visible in the right view) as uint16 PNG =
-  disparity·256 (0 = invalid), ``calib_cam_to_cam/NNNNNN.txt``, plus ``stereo_2015/test_files.txt``
+  disparity·256 (0 = invalid), ``calib_cam_to_cam/NNNNNN.txt``, plus ``kitti_stereo/test_files.txt``
   in the monodepth format. Each pair comes from its own scene, unrelated to the raw drives.
 * ``odometry/``: ``sequences/XX/image_2|image_3/%06d.png``, ``calib.txt``, ``times.txt``,
   ``poses/XX.txt`` (pose of camera 0 at frame i in the camera-0 frame of frame 0, 3x4 row-major),
@@ -63,12 +63,10 @@ import os
 import secrets
 import shutil
 import time
-from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 from undemon.data.synthetic_world import (
     World,
@@ -81,9 +79,23 @@ from undemon.data.synthetic_world import (
     scan_lidar,
 )
 from undemon.errors import DataError
-from undemon.io import atomic_open, atomic_write_bytes, atomic_write_text
+from undemon.kitti.calib import write_calib_file
+from undemon.kitti.files import (
+    format_numbers,
+    write_poses,
+    write_rgb_png,
+    write_text,
+    write_times,
+    write_uint16_png,
+    write_velodyne,
+)
+from undemon.kitti.layout import OdometryLayout, RawLayout, StereoLayout
+from undemon.kitti.splits import write_split_file
 
-FORMAT_VERSION = 1
+#: 2: the KITTI 2015 tree moved from ``stereo_2015/`` to ``kitti_stereo/`` (one name per data mode).
+FORMAT_VERSION = 2
+#: The sub-folder of the world that each data mode reads.
+SUBTREES: dict[str, str] = {"raw": "raw", "kitti_stereo": "kitti_stereo", "odometry": "odometry"}
 FRAME_RATE = 10.0  # Hz
 LIDAR_RANGE = 120.0  # m
 LIDAR_ELEVATIONS = np.linspace(2.0, -24.8, 64)  # deg, top beam first
@@ -192,25 +204,21 @@ def make_rig(height: int, width: int) -> Rig:
     )
 
 
-def _fmt(values: Iterable[float], spec: str = "e") -> str:
-    return " ".join(format(float(v), spec) for v in values)
-
-
 def cam_to_cam_entries(rig: Rig) -> list[tuple[str, str]]:
     """The lines of a KITTI ``calib_cam_to_cam.txt`` for this rig (unrectified = rectified here)."""
-    size = _fmt((rig.width, rig.height))
-    entries = [("calib_time", "09-Jan-2012 13:57:47"), ("corner_dist", _fmt([9.95e-02]))]
+    size = format_numbers((rig.width, rig.height))
+    entries = [("calib_time", "09-Jan-2012 13:57:47"), ("corner_dist", format_numbers([9.95e-02]))]
     for cam in range(4):
         P = rig.P_rect(cam)
         entries += [
             (f"S_{cam:02d}", size),
-            (f"K_{cam:02d}", _fmt(P[:, :3].reshape(-1))),
-            (f"D_{cam:02d}", _fmt(np.zeros(5))),
-            (f"R_{cam:02d}", _fmt(np.eye(3).reshape(-1))),
-            (f"T_{cam:02d}", _fmt((-CAMERA_X[cam], 0.0, 0.0))),
+            (f"K_{cam:02d}", format_numbers(P[:, :3].reshape(-1))),
+            (f"D_{cam:02d}", format_numbers(np.zeros(5))),
+            (f"R_{cam:02d}", format_numbers(np.eye(3).reshape(-1))),
+            (f"T_{cam:02d}", format_numbers((-CAMERA_X[cam], 0.0, 0.0))),
             (f"S_rect_{cam:02d}", size),
-            (f"R_rect_{cam:02d}", _fmt(np.eye(3).reshape(-1))),
-            (f"P_rect_{cam:02d}", _fmt(P.reshape(-1))),
+            (f"R_rect_{cam:02d}", format_numbers(np.eye(3).reshape(-1))),
+            (f"P_rect_{cam:02d}", format_numbers(P.reshape(-1))),
         ]
     return entries
 
@@ -219,58 +227,11 @@ def velo_to_cam_entries(rig: Rig) -> list[tuple[str, str]]:
     """The lines of a KITTI ``calib_velo_to_cam.txt``."""
     return [
         ("calib_time", "15-Mar-2012 11:37:16"),
-        ("R", _fmt(rig.velo_to_cam[:3, :3].reshape(-1))),
-        ("T", _fmt(rig.velo_to_cam[:3, 3])),
-        ("delta_f", _fmt((0.0, 0.0))),
-        ("delta_c", _fmt((0.0, 0.0))),
+        ("R", format_numbers(rig.velo_to_cam[:3, :3].reshape(-1))),
+        ("T", format_numbers(rig.velo_to_cam[:3, 3])),
+        ("delta_f", format_numbers((0.0, 0.0))),
+        ("delta_c", format_numbers((0.0, 0.0))),
     ]
-
-
-# --------------------------------------------------------------------------------------------------
-# Atomic format writers. The world is written into a staging folder that is renamed into place once
-# complete (see generate), so single files need no fsync: a crash discards the whole staging folder.
-# --------------------------------------------------------------------------------------------------
-
-
-def write_text(path: Path, text: str) -> None:
-    """Write a text file atomically (UTF-8)."""
-    atomic_write_text(path, text, durable=False)
-
-
-def write_calib_file(path: Path, entries: Sequence[tuple[str, str]]) -> None:
-    """KITTI calibration text: one ``key: value`` line per entry."""
-    write_text(path, "".join(f"{key}: {value}\n" for key, value in entries))
-
-
-def write_rgb_png(path: Path, image: np.ndarray) -> None:
-    """8-bit RGB PNG from an (H,W,3) uint8 array."""
-    with atomic_open(path, durable=False) as handle:
-        Image.fromarray(image, "RGB").save(handle, format="PNG", compress_level=1)
-
-
-def encode_uint16(values: np.ndarray) -> np.ndarray:
-    """KITTI's uint16 encoding of disparity or depth (H,W): round(value·256) clipped to 1..65535;
-    0, negative and non-finite values (invalid) become 0."""
-    valid = np.isfinite(values) & (values > 0)
-    scaled = np.where(valid, np.round(np.where(valid, values, 0.0) * 256.0), 0.0)
-    return np.where(valid, np.clip(scaled, 1, 65535), 0).astype(np.uint16)
-
-
-def write_uint16_png(path: Path, values: np.ndarray) -> None:
-    """16-bit grayscale PNG of ``encode_uint16(values)`` (H,W) (disparity or depth, 0 = invalid)."""
-    encoded = encode_uint16(values)
-    with atomic_open(path, durable=False) as handle:
-        Image.fromarray(encoded).save(handle, format="PNG", compress_level=1)
-
-
-def write_velodyne_bin(path: Path, points: np.ndarray) -> None:
-    """KITTI Velodyne scan: (N,4) points x, y, z, reflectance as little-endian float32."""
-    atomic_write_bytes(path, np.ascontiguousarray(points, dtype="<f4").tobytes(), durable=False)
-
-
-def write_matrix_lines(path: Path, rows: Iterable[Iterable[float]], spec: str = "e") -> None:
-    """One line of space-separated floats per row (KITTI poses, times)."""
-    write_text(path, "".join(_fmt(row, spec) + "\n" for row in rows))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -384,7 +345,8 @@ class _Job:
     n_frames: int
     start: int
     stop: int
-    out: str  # drive folder, sequence folder or stereo_2015/training
+    root: str  # the tree: <world>/raw, <world>/odometry or <world>/kitti_stereo
+    folder: str  # drive folder, two-digit sequence or "training"
     name: int = 0  # stereo pair index
 
 
@@ -393,32 +355,35 @@ def _run_job(job: _Job, seed: int, preset_name: str) -> None:
     preset = PRESETS[preset_name]
     rig = make_rig(preset.height, preset.width)
     world, poses = _make_drive(seed, job.world_id, job.n_frames)
-    out = Path(job.out)
+    root = Path(job.root)
     for i in range(job.start, job.stop):
         rng = np.random.default_rng([seed, job.world_id, i, 2])
         frame = _render_stereo(world, poses[i], rig, preset.supersample, rng)
         if job.kind == "raw":
+            raw = RawLayout(root)
             for cam, image, depth in ((2, frame.left, frame.depth_left), (3, frame.right, frame.depth_right)):
-                write_rgb_png(out / f"image_0{cam}" / "data" / f"{i:010d}.png", image)
-                write_uint16_png(
-                    out / "proj_depth" / "groundtruth" / f"image_0{cam}" / f"{i:010d}.png",
-                    _depth_or_none(depth),
-                )
+                write_rgb_png(_png(raw.image_stem(job.folder, cam, i)), image, durable=False)
+                write_uint16_png(raw.dense_depth(job.folder, cam, i), _depth_or_none(depth), durable=False)
             velo_pose = poses[i] @ rig.velo_to_cam
             scan = scan_lidar(
                 world, velo_pose, LIDAR_ELEVATIONS, preset.lidar_step, preset.lidar_fov, LIDAR_RANGE
             )
-            write_velodyne_bin(out / "velodyne_points" / "data" / f"{i:010d}.bin", scan)
+            write_velodyne(raw.velodyne(job.folder, i), scan, durable=False)
         elif job.kind == "odometry":
-            write_rgb_png(out / "image_2" / f"{i:06d}.png", frame.left)
-            write_rgb_png(out / "image_3" / f"{i:06d}.png", frame.right)
+            odometry = OdometryLayout(root)
+            write_rgb_png(_png(odometry.image_stem(job.folder, 2, i)), frame.left, durable=False)
+            write_rgb_png(_png(odometry.image_stem(job.folder, 3, i)), frame.right, durable=False)
         else:
-            name = f"{job.name:06d}_10.png"
-            write_rgb_png(out / "image_2" / name, frame.left)
-            write_rgb_png(out / "image_3" / name, frame.right)
+            stereo = StereoLayout(root)
+            write_rgb_png(_png(stereo.image_stem(job.folder, 2, job.name)), frame.left, durable=False)
+            write_rgb_png(_png(stereo.image_stem(job.folder, 3, job.name)), frame.right, durable=False)
             occ, noc = stereo_disparities(frame.depth_left, frame.depth_right, rig.fx, rig.baseline)
-            write_uint16_png(out / "disp_occ_0" / name, occ)
-            write_uint16_png(out / "disp_noc_0" / name, noc)
+            write_uint16_png(stereo.disparity(job.folder, job.name, occluded=True), occ, durable=False)
+            write_uint16_png(stereo.disparity(job.folder, job.name), noc, durable=False)
+
+
+def _png(stem: Path) -> Path:
+    return stem.with_name(f"{stem.name}.png")
 
 
 def _run_job_star(args: tuple[_Job, int, str]) -> None:
@@ -464,18 +429,19 @@ def _split_lines(preset: Preset, train: list[_Drive], test: list[_Drive]) -> dic
 
 
 def _jobs(preset: Preset, tmp: Path, train: list[_Drive], test: list[_Drive], chunk: int) -> list[_Job]:
+    raw, odometry, stereo = (str(tmp / SUBTREES[mode]) for mode in ("raw", "odometry", "kitti_stereo"))
     jobs = []
     for drive in train + test:
-        out = str(tmp / "raw" / drive.folder)
         jobs += [
-            _Job("raw", drive.world_id, drive.n_frames, s, min(s + chunk, drive.n_frames), out)
+            _Job("raw", drive.world_id, drive.n_frames, s, min(s + chunk, drive.n_frames), raw, drive.folder)
             for s in range(0, drive.n_frames, chunk)
         ]
     for seq, n in preset.odometry:
-        out = str(tmp / "odometry" / "sequences" / f"{seq:02d}")
-        jobs += [_Job("odometry", _ODOMETRY + seq, n, s, min(s + chunk, n), out) for s in range(0, n, chunk)]
-    training = str(tmp / "stereo_2015" / "training")
-    jobs += [_Job("stereo", _STEREO + k, 1, 0, 1, training, k) for k in range(preset.stereo_pairs)]
+        jobs += [
+            _Job("odometry", _ODOMETRY + seq, n, s, min(s + chunk, n), odometry, f"{seq:02d}")
+            for s in range(0, n, chunk)
+        ]
+    jobs += [_Job("stereo", _STEREO + k, 1, 0, 1, stereo, "training", k) for k in range(preset.stereo_pairs)]
     return jobs
 
 
@@ -484,56 +450,59 @@ def _write_metadata(
 ) -> dict[str, int]:
     """Calibration, split files, odometry poses/times; returns the split sizes."""
     cam_entries, velo_entries = cam_to_cam_entries(rig), velo_to_cam_entries(rig)
+    raw = RawLayout(tmp / SUBTREES["raw"])
     for date in sorted({d.date for d in train + test}):
-        write_calib_file(tmp / "raw" / date / "calib_cam_to_cam.txt", cam_entries)
-        write_calib_file(tmp / "raw" / date / "calib_velo_to_cam.txt", velo_entries)
+        write_calib_file(raw.cam_to_cam(date), cam_entries, durable=False)
+        write_calib_file(raw.velo_to_cam(date), velo_entries, durable=False)
     lines = _split_lines(preset, train, test)
     for split, split_lines in lines.items():
-        write_text(tmp / "raw" / "splits" / f"{split}_files.txt", "".join(f"{x}\n" for x in split_lines))
+        write_split_file(raw.root / "splits" / f"{split}_files.txt", split_lines, durable=False)
 
-    stereo = tmp / "stereo_2015"
+    stereo = StereoLayout(tmp / SUBTREES["kitti_stereo"])
     for k in range(preset.stereo_pairs):
-        write_calib_file(stereo / "training" / "calib_cam_to_cam" / f"{k:06d}.txt", cam_entries)
-    write_text(
-        stereo / "test_files.txt",
-        "".join(
-            f"training/image_2/{k:06d}_10.png training/image_3/{k:06d}_10.png\n"
+        write_calib_file(stereo.calib("training", k), cam_entries, durable=False)
+    write_split_file(
+        stereo.root / "test_files.txt",
+        [
+            f"training/image_2/{k:06d}_10.png training/image_3/{k:06d}_10.png"
             for k in range(preset.stereo_pairs)
-        ),
+        ],
+        durable=False,
     )
 
-    odometry = tmp / "odometry"
-    calib = [(f"P{c}", _fmt(rig.P_rect(c).reshape(-1), ".12e")) for c in range(4)]
-    calib.append(("Tr", _fmt(rig.velo_to_cam[:3].reshape(-1), ".12e")))
+    odometry = OdometryLayout(tmp / SUBTREES["odometry"])
+    calib = [(f"P{c}", format_numbers(rig.P_rect(c).reshape(-1), ".12e")) for c in range(4)]
+    calib.append(("Tr", format_numbers(rig.velo_to_cam[:3].reshape(-1), ".12e")))
     odo_lines: dict[str, list[str]] = {"train": [], "val": []}
     for seq, n in preset.odometry:
-        seq_dir = odometry / "sequences" / f"{seq:02d}"
-        write_calib_file(seq_dir / "calib.txt", calib)
+        sequence = f"{seq:02d}"
+        write_calib_file(odometry.calib(sequence), calib, durable=False)
         rng = np.random.default_rng([seed, _ODOMETRY + seq, 3])
         # KITTI's timestamps are not exactly 0.1 s apart: a few ms of jitter.
         times = np.concatenate([[0.0], np.cumsum(1.0 / FRAME_RATE + rng.uniform(-0.003, 0.003, n - 1))])
-        write_matrix_lines(seq_dir / "times.txt", times[:, None])
+        write_times(odometry.times(sequence), times, durable=False)
         _, poses = _make_drive(seed, _ODOMETRY + seq, n)
-        relative = np.linalg.inv(poses[0]) @ poses
-        write_matrix_lines(odometry / "poses" / f"{seq:02d}.txt", relative[:, :3].reshape(n, 12))
+        write_poses(odometry.poses(sequence), np.linalg.inv(poses[0]) @ poses, durable=False)
         if seq in (9, 10):
             # monodepth2's lists name the pairs (i, i+1): n-1 lines (1590 for the 1591 frames of seq 09).
-            write_text(
-                odometry / f"test_files_{seq:02d}.txt", "".join(f"{seq} {i} l\n" for i in range(n - 1))
+            write_split_file(
+                odometry.root / f"test_files_{sequence}.txt",
+                [f"{seq} {i} l" for i in range(n - 1)],
+                durable=False,
             )
         else:
             for i in range(1, n - 1):
                 odo_lines["val" if i % preset.val_every == 0 else "train"].append(f"{seq} {i} l")
     if any(odo_lines.values()):
         for split, split_lines in odo_lines.items():
-            write_text(odometry / f"{split}_files.txt", "".join(f"{x}\n" for x in split_lines))
+            write_split_file(odometry.root / f"{split}_files.txt", split_lines, durable=False)
     sizes = {f"raw_{k}": len(v) for k, v in lines.items()}
     sizes.update({f"odometry_{k}": len(v) for k, v in odo_lines.items()})
     return sizes
 
 
 def _tree_size(root: Path) -> dict[str, dict[str, int]]:
-    """Number of files and bytes per top-level folder (raw, stereo_2015, odometry)."""
+    """Number of files and bytes per top-level folder (raw, kitti_stereo, odometry)."""
     sizes: dict[str, dict[str, int]] = {}
     for top in sorted(p for p in root.iterdir() if p.is_dir()):
         files = [p for p in top.rglob("*") if p.is_file()]
@@ -631,7 +600,7 @@ def generate(root: str | Path, preset: str = "default", seed: int = 0, workers: 
                 "raw_test_drives": len(test),
                 "raw_frames": sum(d.n_frames for d in train + test),
                 **split_sizes,
-                "stereo_2015_pairs": spec.stereo_pairs,
+                "kitti_stereo_pairs": spec.stereo_pairs,
                 "odometry_sequences": {f"{s:02d}": n for s, n in spec.odometry},
             },
             "rig": {
@@ -646,7 +615,7 @@ def generate(root: str | Path, preset: str = "default", seed: int = 0, workers: 
             "size": _tree_size(tmp),
             "generation_seconds": round(time.perf_counter() - started, 2),
         }
-        write_text(tmp / "manifest.json", json.dumps(manifest, indent=2) + "\n")
+        write_text(tmp / "manifest.json", json.dumps(manifest, indent=2) + "\n", durable=False)
         if root.exists():
             root.rmdir()  # empty (checked above)
         os.rename(tmp, root)

@@ -1,6 +1,6 @@
 """Odometry evaluation: snippet ATE (scale-aligned and metric), rotation error, trajectory files and plot.
 
-Protocol (`shared/reference/evaluation_protocol.md` §3): the sequence is cut into n-frame snippets (n = 3
+Protocol (``docs/evaluation_protocol.md`` §3): the sequence is cut into n-frame snippets (n = 3
 in the paper's Table 3, 5 in SfMLearner/monodepth2), every snippet expressed in the coordinates of its
 first frame, ``inv(P_first)·P_j``, for the ground truth and the prediction alike. Per snippet:
 
@@ -28,9 +28,10 @@ import torch
 from PIL import Image, ImageDraw
 from torch import Tensor
 
-from undemon.data.kitti import source_offsets, target_position
-from undemon.eval.depth import PerImageMetric
+from undemon.data.datasets import source_offsets, target_position
+from undemon.eval.metrics import PerImageMetric
 from undemon.io import atomic_open, atomic_write_text
+from undemon.report import POSE_METRIC_NAMES
 
 ArrayLike = Tensor | np.ndarray
 
@@ -128,7 +129,7 @@ def window_snippet(to_frame: ArrayLike) -> Tensor:
 
 def window_from_sources(to_sources: ArrayLike, num_frames: int) -> Tensor:
     """``[B, n, 4, 4]`` windows in time order for :func:`window_snippet`, from ``to_sources``
-    ``[B, n-1, 4, 4]`` = ``T_{target→source_i}`` in :func:`~undemon.data.kitti.source_offsets` order
+    ``[B, n-1, 4, 4]`` = ``T_{target→source_i}`` in :func:`~undemon.data.datasets.source_offsets` order
     (PoseNet's output order, and the dataset's ``gt_poses``), with the identity at the target."""
     t = _f64(to_sources)
     offsets = source_offsets(num_frames)
@@ -178,8 +179,6 @@ def chain_steps(steps: ArrayLike) -> Tensor:
 # --------------------------------------------------------------------------------------------------
 # The metric
 # --------------------------------------------------------------------------------------------------
-
-POSE_METRIC_NAMES: tuple[str, ...] = ("ate_aligned", "ate_metric", "re")
 
 
 class PoseMetrics(PerImageMetric):

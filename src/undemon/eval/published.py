@@ -1,28 +1,18 @@
-"""The paper's published results (UnDEMoN 2.0, Tables 1-3) as data, and comparison tables in markdown.
+"""The paper's published results (UnDEMoN 2.0, Tables 1-3) as data.
 
-Values are copied from `shared/paper/000_f76d970d28329ad5.txt`. Keys follow our metric names:
+:func:`undemon.report.comparison_table` renders them above our own rows.
+
+Values are copied from the paper's tables. Keys follow our metric names:
 ``abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3`` (δ < 1.25, 1.25², 1.25³), ``d1_all`` (%), and for Table 3
 ``<seq>/t_ate``, ``<seq>/r_ate`` per odometry sequence. A ``None`` value is a "-" in the paper.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-DEPTH_COLUMNS: tuple[str, ...] = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
-STEREO_COLUMNS: tuple[str, ...] = ("abs_rel", "sq_rel", "rmse", "rmse_log", "d1_all", "a1", "a2", "a3")
-COLUMN_TITLES: dict[str, str] = {
-    "abs_rel": "Abs Rel",
-    "sq_rel": "Sq Rel",
-    "rmse": "RMSE",
-    "rmse_log": "RMSE log",
-    "d1_all": "D1-all",
-    "a1": "δ<1.25",
-    "a2": "δ<1.25²",
-    "a3": "δ<1.25³",
-}
+from undemon.report import DEPTH_METRIC_NAMES, STEREO_METRIC_NAMES
 
 
 @dataclass(frozen=True)
@@ -37,7 +27,7 @@ class PublishedRow:
 
 
 def _depth(method: str, supervision: str, *values: float | None, note: str = "") -> PublishedRow:
-    return PublishedRow(method, supervision, dict(zip(DEPTH_COLUMNS, values, strict=True)), note)
+    return PublishedRow(method, supervision, dict(zip(DEPTH_METRIC_NAMES, values, strict=True)), note)
 
 
 #: Table 1, first part: Eigen split, Garg crop, 80 m cap.
@@ -72,7 +62,7 @@ EIGEN_50M: tuple[PublishedRow, ...] = (
 
 
 def _stereo(method: str, *values: float) -> PublishedRow:
-    return PublishedRow(method, "MS", dict(zip(STEREO_COLUMNS, values, strict=True)))
+    return PublishedRow(method, "MS", dict(zip(STEREO_METRIC_NAMES, values, strict=True)))
 
 
 #: Table 2: KITTI 2015 stereo split (200 images).
@@ -124,47 +114,3 @@ def published_rows(protocol: str, max_depth: float = 80.0) -> tuple[PublishedRow
     if protocol in ("kitti_stereo", "odometry"):
         return PUBLISHED[protocol]
     raise ValueError(f"protocol must be eigen, kitti_stereo or odometry, got {protocol!r}")
-
-
-def _cell(value: object) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "-"
-    if isinstance(value, (int, float)):
-        return f"{float(value):.4f}"
-    return str(value)
-
-
-def markdown_table(
-    our_rows: Sequence[Mapping[str, object]],
-    published: Sequence[PublishedRow] = EIGEN_80M,
-    columns: Sequence[str] | None = None,
-) -> str:
-    """A markdown table with the published rows first and ours below them.
-
-    Args:
-        our_rows: dicts with ``method`` (and optionally ``supervision``) plus metric values.
-        published: rows to show above ours (e.g. :func:`published_rows`); may be empty.
-        columns: metric keys in order; default: the published rows' keys, then any further keys of ours.
-
-    Missing values show as ``-``; every row says where it comes from ("published" or "this run").
-    """
-    if columns is None:
-        keys: list[str] = []
-        for values in [row.values for row in published] + [dict(row) for row in our_rows]:
-            keys += [k for k in values if k not in keys and k not in ("method", "supervision", "source")]
-        columns = keys
-    header = ["Method", "Supervision", "Source", *(COLUMN_TITLES.get(c, c) for c in columns)]
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    for row in published:
-        method = f"{row.method} ({row.note})" if row.note else row.method
-        cells = [method, row.supervision, row.source, *(_cell(row.values.get(c)) for c in columns)]
-        lines.append("| " + " | ".join(cells) + " |")
-    for ours in our_rows:
-        cells = [
-            str(ours.get("method", "ours")),
-            str(ours.get("supervision", "-")),
-            str(ours.get("source", "this run")),
-            *(_cell(ours.get(c)) for c in columns),
-        ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"

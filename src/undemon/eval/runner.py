@@ -1,11 +1,12 @@
 """Evaluate trained networks on a split, following one published protocol, and write the results.
 
 No Hydra in here: :func:`evaluate` takes the networks, the dataset root, the split file and an
-:class:`EvalSettings`; ``eval.py`` builds those from its config. Three protocols:
+:class:`~undemon.config.EvalConfig`; :func:`run_from_config` builds those from ``eval.py``'s config.
+Three protocols:
 
 * ``eigen`` (KITTI raw, e.g. the 697 Eigen test images): GT from the Velodyne scans (cached per split) or
   the dense depth maps; DispNet's finest left disparity → depth with the calibration's focal and baseline
-  → :class:`~undemon.eval.depth.DepthMetrics`;
+  → :class:`~undemon.eval.metrics.DepthMetrics`;
 * ``kitti_stereo`` (KITTI 2015 ``training``): ``disp_noc_0`` GT → :class:`~undemon.eval.stereo.StereoMetrics`;
 * ``odometry``: PoseNet on every n-frame window of each sequence → snippet ATE / RE
   (:class:`~undemon.eval.pose.PoseMetrics`) and the chained full trajectory.
@@ -19,8 +20,6 @@ paper's), ``disparities.npy`` (+ ``disparities_pp.npy``) with ``save_predictions
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -31,38 +30,23 @@ from typing import Any, cast
 
 import numpy as np
 import torch
+from omegaconf import DictConfig
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, Dataset
 
 from undemon.checkpoint import build_nets
-from undemon.data.kitti import (
-    ImageExt,
+from undemon.config import PROTOCOL_MODES, DataConfig, EvalConfig, to_dataclass
+from undemon.data.datamodule import dataset_root, prepare_synthetic_world, split_path
+from undemon.data.datasets import (
     KittiRawDataset,
     KittiStereo2015Dataset,
-    SplitEntry,
     collate,
-    load_image,
-    parse_split_file,
-    read_poses,
-    resolve_image,
     source_offsets,
     target_position,
 )
 from undemon.errors import ConfigError, DataError
-from undemon.eval.depth import (
-    CROPS,
-    GT_MODES,
-    METRIC_NAMES,
-    DepthMetrics,
-    GtLocation,
-    cached_gt_depths,
-    disparity_to_depth_at_gt,
-    ground_truth_depth,
-    gt_cache_path,
-    post_process_disparity,
-)
+from undemon.eval.metrics import DepthMetrics
 from undemon.eval.pose import (
-    POSE_METRIC_NAMES,
     PoseMetrics,
     chain_steps,
     plot_trajectory_png,
@@ -73,101 +57,27 @@ from undemon.eval.pose import (
     write_kitti_trajectory,
     write_tum_trajectory,
 )
-from undemon.eval.published import DEPTH_COLUMNS, STEREO_COLUMNS, PublishedRow, markdown_table, published_rows
-from undemon.eval.stereo import MD1_STEREO_BASELINE, STEREO_METRIC_NAMES, StereoMetrics
+from undemon.eval.published import PublishedRow, published_rows
+from undemon.eval.stereo import StereoMetrics
 from undemon.geometry import pose_vec_to_mat
+from undemon.inference import disparity_to_depth_at_gt, predict_disparity, resolve_device
 from undemon.io import atomic_open, atomic_write_bytes
-
-PROTOCOLS: tuple[str, ...] = ("eigen", "kitti_stereo", "odometry")
-
-
-@dataclass
-class EvalSettings:
-    """Protocol settings (the ``eval`` config group). Defaults = the paper's MD1 protocol.
-
-    Attributes:
-        protocol: ``eigen`` | ``kitti_stereo`` | ``odometry``.
-        crop: Eigen-split crop, ``garg`` (published tables) | ``eigen`` | ``none``.
-        min_depth, max_depth: depth range (``max_depth=50`` for the "cap 50 m" rows).
-        gt: Eigen-split GT, ``lidar_x`` (the protocol: LiDAR-x depth) | ``camera_z`` | ``dense``.
-        median_scaling: per-image median scaling (monocular models only; off for UnDEMoN).
-        post_process: MD1 flip post-processing of the disparity at model resolution.
-        save_predictions: write ``disparities.npy`` (and ``disparities_pp.npy``).
-        snippet_length: odometry snippet length (3 as the paper's Table 3, 5 as SfMLearner/monodepth2).
-        stereo_baseline: KITTI-2015 baseline in metres (MD1: 0.54); ``None`` = each image's calibration.
-        batch_size, num_workers: model-pass loader.
-        device: ``auto`` (CUDA when available) | ``cpu`` | ``cuda``.
-        gt_cache_dir: where the Eigen GT is cached per split (``None``: computed, not cached).
-        method: label of our row in the markdown table.
-    """
-
-    protocol: str = "eigen"
-    crop: str = "garg"
-    min_depth: float = 1e-3
-    max_depth: float = 80.0
-    gt: str = "lidar_x"
-    median_scaling: bool = False
-    post_process: bool = False
-    save_predictions: bool = False
-    snippet_length: int = 3
-    stereo_baseline: float | None = MD1_STEREO_BASELINE
-    batch_size: int = 8
-    num_workers: int = 0
-    device: str = "auto"
-    gt_cache_dir: str | None = None
-    method: str = "ours"
-
-    def validate(self, prefix: str = "eval") -> None:
-        """Raise :class:`ConfigError` naming the first setting that cannot work."""
-        choices = {"protocol": PROTOCOLS, "crop": CROPS, "gt": GT_MODES, "device": ("auto", "cpu", "cuda")}
-        for key, allowed in choices.items():
-            if getattr(self, key) not in allowed:
-                raise ConfigError(f"{prefix}.{key}", f"expected one of {allowed}, got {getattr(self, key)!r}")
-        if not 0 < self.min_depth < self.max_depth:
-            raise ConfigError(f"{prefix}.max_depth", f"need 0 < min_depth < max_depth, got {self.max_depth}")
-        if self.snippet_length < 2:
-            raise ConfigError(f"{prefix}.snippet_length", f"at least 2 frames, got {self.snippet_length}")
-        if self.stereo_baseline is not None and self.stereo_baseline <= 0:
-            raise ConfigError(
-                f"{prefix}.stereo_baseline", f"positive metres or null, got {self.stereo_baseline}"
-            )
-        for key in ("batch_size", "num_workers"):
-            if getattr(self, key) < (1 if key == "batch_size" else 0):
-                raise ConfigError(f"{prefix}.{key}", f"got {getattr(self, key)}")
-
-
-# --------------------------------------------------------------------------------------------------
-# Checkpoints
-# --------------------------------------------------------------------------------------------------
-
-
-def load_nets_from_checkpoint(
-    path: str | Path, need_posenet: bool = False
-) -> tuple[nn.Module, nn.Module | None, dict[str, Any]]:
-    """``(dispnet, posenet or None, hyper_parameters)`` from a Lightning checkpoint of ``UnDEMoN``.
-
-    :func:`undemon.checkpoint.build_nets`: loaded with ``weights_only=True`` (a checkpoint may come from
-    anyone: only tensors and plain containers are accepted), the nets rebuilt from the stored
-    hyperparameters and their weights loaded strictly.
-
-    Raises:
-        DataError: missing/unreadable/unsafe file, missing hyperparameters, weights that do not fit, or
-            ``need_posenet`` for a run without PoseNet.
-    """
-    return build_nets(path, need_posenet=need_posenet)
-
+from undemon.kitti.files import ImageExt, load_image, read_poses, read_times, resolve_image
+from undemon.kitti.layout import OdometryLayout
+from undemon.kitti.lidar import GtLocation, cached_gt_depths, ground_truth_depth, gt_cache_path
+from undemon.kitti.splits import SplitEntry, parse_split_file
+from undemon.report import (
+    DEPTH_METRIC_NAMES,
+    POSE_METRIC_NAMES,
+    STEREO_METRIC_NAMES,
+    comparison_table,
+    csv_text,
+    dict_rows,
+)
 
 # --------------------------------------------------------------------------------------------------
 # Model pass
 # --------------------------------------------------------------------------------------------------
-
-
-def _device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("eval.device", "cuda requested but no CUDA device is available")
-    return torch.device(name)
 
 
 @torch.no_grad()
@@ -185,10 +95,9 @@ def predict_disparities(
     extras: dict[int, dict[str, Any]] = {}
     for batch in loader:
         left = batch["left"].to(device)
-        disp = dispnet(left)[0][:, 0]
+        disp = predict_disparity(dispnet, left)
         if post_process:
-            # The flipped image's *left* disparity, flipped back inside post_process_disparity.
-            pp = post_process_disparity(disp, dispnet(left.flip(-1))[0][:, 0])
+            pp = predict_disparity(dispnet, left, post_process=True, disp=disp)
         for i, index in enumerate(batch["index"].tolist()):
             raw[index] = disp[i].cpu()
             if post_process:
@@ -202,7 +111,7 @@ def predict_disparities(
     )
 
 
-def _loader(dataset: Dataset, settings: EvalSettings) -> DataLoader:
+def _loader(dataset: Dataset, settings: EvalConfig) -> DataLoader:
     return DataLoader(
         dataset,
         batch_size=settings.batch_size,
@@ -226,9 +135,8 @@ class OdometryWindows(Dataset):
     def __init__(
         self, root: Path, sequence: str, frames: Sequence[int], n: int, size: tuple[int, int], ext: ImageExt
     ) -> None:
-        self.paths = [
-            resolve_image(root / "sequences" / sequence / "image_2" / f"{f:06d}", ext) for f in frames
-        ]
+        layout = OdometryLayout(root)
+        self.paths = [resolve_image(layout.image_stem(sequence, 2, f), ext) for f in frames]
         self.n = n
         self.size = size
 
@@ -257,13 +165,13 @@ def sequence_frames(listed: Sequence[int], num_poses: int, split_file: Path, seq
 
 
 @torch.no_grad()
-def predict_windows(posenet: nn.Module, windows: OdometryWindows, settings: EvalSettings) -> list[Tensor]:
+def predict_windows(posenet: nn.Module, windows: OdometryWindows, settings: EvalConfig) -> list[Tensor]:
     """Per window ``[n, 4, 4]``: ``T_{target→frame i}`` (identity at the target), from PoseNet.
 
     PoseNet input = ``[target, source_1, …]`` with the sources in :func:`source_offsets` order, output
     i = pose vector of ``T_{target→source_i}`` (docs/design.md).
     """
-    device = _device(settings.device)
+    device = resolve_device(settings.device, "eval.device")
     posenet = posenet.to(device).eval()
     offsets = source_offsets(windows.n)
     target = target_position(windows.n)
@@ -290,11 +198,7 @@ def _bytes_writer(data: bytes) -> Writer:
 
 
 def _csv_writer(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> Writer:
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    return _bytes_writer(text.getvalue().encode())
+    return _bytes_writer(csv_text(columns, dict_rows(rows, columns)).encode())
 
 
 def _npy_writer(array: Tensor) -> Writer:
@@ -327,13 +231,7 @@ def _timestamps(path: Path, count: int) -> np.ndarray:
     """``times.txt`` (one float per frame), or ``i / 10`` s (KITTI's 10 Hz) when the file is missing."""
     if not path.is_file():
         return np.arange(count) / 10.0
-    try:
-        stamps = np.array([float(line) for line in path.read_text().split()])
-    except ValueError as err:
-        raise DataError(path, f"expected one number per line ({err})") from None
-    if len(stamps) < count:
-        raise DataError(path, f"{len(stamps)} timestamps for {count} poses")
-    return stamps
+    return read_times(path, count)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -350,7 +248,7 @@ class _Job:
     entries: list[SplitEntry]
     size: tuple[int, int]
     image_ext: ImageExt
-    settings: EvalSettings
+    settings: EvalConfig
     timing: dict[str, float]
 
 
@@ -362,7 +260,10 @@ def _model_pass(
     started = time.perf_counter()
     settings = job.settings
     out = predict_disparities(
-        dispnet, _loader(dataset, settings), _device(settings.device), settings.post_process
+        dispnet,
+        _loader(dataset, settings),
+        resolve_device(settings.device, "eval.device"),
+        settings.post_process,
     )
     job.timing["model_pass"] = time.perf_counter() - started
     return out
@@ -395,10 +296,10 @@ def _eval_eigen(dispnet: nn.Module, job: _Job) -> _Result:
     started = time.perf_counter()
     locations = [GtLocation.from_entry(job.root, entry) for entry in job.entries]
     if settings.gt_cache_dir is not None:
-        cache = gt_cache_path(settings.gt_cache_dir, job.split_file, job.root, settings.gt)
-        gts = cached_gt_depths(locations, cache, settings.gt)
+        cache = gt_cache_path(settings.gt_cache_dir, job.split_file, job.root, settings.gt_source)
+        gts = cached_gt_depths(locations, cache, settings.gt_source)
     else:
-        gts = [ground_truth_depth(location, settings.gt) for location in locations]
+        gts = [ground_truth_depth(location, settings.gt_source) for location in locations]
     job.timing["ground_truth"] = time.perf_counter() - started
 
     dataset = KittiRawDataset(job.root, job.split_file, *job.size, image_ext=job.image_ext)
@@ -425,10 +326,10 @@ def _eval_eigen(dispnet: nn.Module, job: _Job) -> _Result:
         job,
         metrics,
         metric.counts(),
-        _csv_writer(rows, ["index", "folder", "frame", *METRIC_NAMES]),
+        _csv_writer(rows, ["index", "folder", "frame", *DEPTH_METRIC_NAMES]),
         (raw, processed),
         published_rows("eigen", settings.max_depth),
-        DEPTH_COLUMNS,
+        DEPTH_METRIC_NAMES,
     )
 
 
@@ -463,7 +364,7 @@ def _eval_stereo(dispnet: nn.Module, job: _Job) -> _Result:
         _csv_writer(rows, ["index", "image", *STEREO_METRIC_NAMES]),
         (raw, processed),
         published_rows("kitti_stereo"),
-        STEREO_COLUMNS,
+        STEREO_METRIC_NAMES,
     )
 
 
@@ -481,7 +382,7 @@ def _eval_odometry(posenet: nn.Module, job: _Job) -> _Result:
     for entry in job.entries:
         by_sequence.setdefault(entry.folder, []).append(entry)
     for sequence, entries in sorted(by_sequence.items()):
-        poses = read_poses(job.root / "poses" / f"{sequence}.txt")
+        poses = read_poses(OdometryLayout(job.root).poses(sequence))
         frames = sequence_frames([e.frame for e in entries], len(poses), job.split_file, sequence)
         if len(frames) < max(num_frames, length):
             raise DataError(
@@ -512,7 +413,7 @@ def _eval_odometry(posenet: nn.Module, job: _Job) -> _Result:
         metric.update(gt_snippets, pred_snippets, index=[len(snippet_info) + s for s in starts])
         snippet_info += [{"sequence": sequence, "start_frame": frames[s]} for s in starts]
 
-        stamps = _timestamps(job.root / "sequences" / sequence / "times.txt", len(poses))[frames]
+        stamps = _timestamps(OdometryLayout(job.root).times(sequence), len(poses))[frames]
         name = f"trajectory_{sequence}"
         files[f"{name}_pred.tum.txt"] = partial(write_tum_trajectory, timestamps=stamps, poses=trajectory)
         files[f"{name}_gt.tum.txt"] = partial(write_tum_trajectory, timestamps=stamps, poses=gt)
@@ -540,7 +441,7 @@ def evaluate(
     dispnet: nn.Module | None,
     dataset_root: str | Path,
     split_file: str | Path,
-    settings: EvalSettings,
+    settings: EvalConfig,
     output_dir: str | Path,
     *,
     posenet: nn.Module | None = None,
@@ -593,7 +494,7 @@ def evaluate(
     if settings.protocol == "odometry":
         report["table"] = result.rows
     title = f"# {settings.protocol} evaluation: {len(job.entries)} lines of {split_file.name}\n\n"
-    table = title + markdown_table(result.rows, published=result.published, columns=result.columns)
+    table = title + comparison_table(result.rows, published=result.published, columns=result.columns)
     files = {
         **result.files,
         "metrics.md": _bytes_writer(table.encode()),
@@ -609,57 +510,38 @@ def evaluate(
 # From a plain config (eval.py)
 # --------------------------------------------------------------------------------------------------
 
-#: The data mode each protocol reads.
-PROTOCOL_MODES: dict[str, str] = {"eigen": "raw", "kitti_stereo": "stereo2015", "odometry": "odometry"}
 
-
-def settings_from_dict(values: Mapping[str, Any], prefix: str = "eval") -> EvalSettings:
-    """:class:`EvalSettings` from a mapping; an unknown key is a :class:`ConfigError` naming it."""
-    known = {f for f in EvalSettings.__dataclass_fields__}
-    for key in values:
-        if key not in known:
-            raise ConfigError(f"{prefix}.{key}", f"unknown setting (known: {sorted(known)})")
-    settings = EvalSettings(**values)
-    settings.validate(prefix)
-    return settings
-
-
-def run_from_config(cfg: Mapping[str, Any], output_dir: str | Path) -> dict[str, Any]:
-    """``eval.py``'s job on a resolved plain config: ``ckpt_path``, ``data`` (a ``DataConfig`` mapping),
-    ``eval`` (:class:`EvalSettings`) and optionally ``split`` (a split file overriding the data's test
-    split).
+def run_from_config(cfg: DictConfig | Mapping[str, Any], output_dir: str | Path) -> dict[str, Any]:
+    """``eval.py``'s job on its composed config (:class:`~undemon.config.EvalRunConfig`): ``ckpt_path``,
+    ``data``, ``eval`` and optionally ``split`` (a split file overriding the data's test split).
 
     The data mode follows the protocol: the synthetic world has all three datasets, so ``data=synthetic``
     switches to the protocol's mode; real data must already be in that mode (``data=kitti_stereo`` for
-    ``eval=kitti_stereo``).
+    ``eval=kitti_stereo``). The split comes from the config alone; the synthetic world is generated only
+    when it is missing (it is the data to evaluate).
     """
-    from undemon.data.datamodule import DataConfig, KittiDataModule
-
-    settings = settings_from_dict(cfg["eval"])
-    data = DataConfig.from_dict(cfg["data"])
+    settings: EvalConfig = to_dataclass(cfg["eval"], EvalConfig, "eval")
+    settings.validate()
+    data: DataConfig = to_dataclass(cfg["data"], DataConfig, "data")
     mode = PROTOCOL_MODES[settings.protocol]
     if data.synthetic is not None:
         data.mode = mode
-    elif data.mode != mode:
+    data.validate()
+    if data.mode != mode:
         raise ConfigError(
             "data.mode", f"eval.protocol={settings.protocol} reads {mode} data, but data.mode={data.mode}"
         )
     checkpoint = Path(cfg["ckpt_path"])
-    dispnet, posenet, hparams = load_nets_from_checkpoint(
-        checkpoint, need_posenet=settings.protocol == "odometry"
-    )
+    dispnet, posenet, hparams = build_nets(checkpoint, need_posenet=settings.protocol == "odometry")
     data.height, data.width = int(hparams["height"]), int(hparams["width"])
-    datamodule = KittiDataModule(data)
-    datamodule.prepare_data()
-    split = cfg.get("split") or datamodule.split_path("test")
-    if split is None and data.synthetic is not None and mode == "odometry":
-        split = data.dataset_root / "test_files_09.txt"  # the synthetic world's odometry test list
+    split = cfg.get("split") or split_path(data, "test")
     if split is None:
         raise ConfigError("split", f"{mode} data has no default test split: set split=<split file>")
-    info = {"checkpoint": str(checkpoint.resolve()), "data": cfg["data"], "hyper_parameters": hparams}
+    prepare_synthetic_world(data)
+    info = {"checkpoint": str(checkpoint.resolve()), "data": asdict(data), "hyper_parameters": hparams}
     return evaluate(
         dispnet,
-        data.dataset_root,
+        dataset_root(data),
         split,
         settings,
         output_dir,

@@ -1,6 +1,6 @@
 """KITTI 2015 stereo-split evaluation (200 ``training`` images, ``disp_noc_0`` GT): D1-all + depth errors.
 
-MD1 protocol (`shared/reference/evaluation_protocol.md` §2): the predicted left disparity (fraction of
+MD1 protocol (``docs/evaluation_protocol.md`` §2): the predicted left disparity (fraction of
 width, model resolution) is resized bilinearly to the GT size and multiplied by the GT width; valid pixels
 are ``gt_disp > 0`` (no depth mask); depth = ``f·B / disparity`` for both prediction and GT; the predicted
 depth is clamped to ``[1e-3, 80]``, the GT depth is not (GT beyond 80 m stays). Every number is computed
@@ -14,18 +14,16 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-from undemon.eval.depth import METRIC_NAMES, PerImageMetric, as_image_list, error_vector, resize_disparity
+from undemon.config import MD1_STEREO_BASELINE
+from undemon.eval.metrics import PerImageMetric, as_image_list, error_vector
+from undemon.inference import resize_disparity
+from undemon.report import STEREO_METRIC_NAMES
 
 #: monodepth's focal length (px) per KITTI image width, used by its KITTI-2015 path. Each is the
 #: ``P_rect_02[0, 0]`` of the raw dates with that width (1242: 2011_09_26, 1241: 2011_10_03,
 #: 1224: 2011_09_28, 1238: 2011_09_29), so the per-image calibration gives the same focal on real KITTI;
 #: we read the calibration, which also works for other cameras (and the synthetic world).
 WIDTH_TO_FOCAL: dict[int, float] = {1242: 721.5377, 1241: 718.856, 1224: 707.0493, 1238: 718.3351}
-
-#: The fixed baseline (m) monodepth uses on KITTI 2015 (the calibration gives ≈0.532-0.537 m).
-MD1_STEREO_BASELINE = 0.54
-
-STEREO_METRIC_NAMES: tuple[str, ...] = (*METRIC_NAMES[:4], "d1_all", *METRIC_NAMES[4:])
 
 
 def _bad_pixels(gt_disp_px: Tensor, pred_disp_px: Tensor) -> tuple[Tensor, Tensor]:

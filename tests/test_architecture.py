@@ -1,0 +1,126 @@
+"""Where things live: the package's import graph has no cycles (function-level imports included), and
+``undemon.kitti`` is KITTI formats only (no torch Dataset, no Lightning, nothing of the project above it)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+PACKAGE = SRC / "undemon"
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for path in PACKAGE.rglob("*.py"):
+        parts = path.relative_to(SRC).with_suffix("").parts
+        mods[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return mods
+
+
+def _imports(name: str, path: Path) -> set[str]:
+    """Every module ``name`` imports, anywhere in the file (absolute names, relative ones resolved)."""
+    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                head = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join([*head, base] if base else head)
+            out.add(base)
+            out.update(f"{base}.{alias.name}" for alias in node.names)
+    return out
+
+
+def _graph() -> dict[str, set[str]]:
+    mods = _modules()
+    graph: dict[str, set[str]] = {}
+    for name, path in mods.items():
+        edges = set()
+        for target in _imports(name, path):
+            while target and target not in mods:
+                target = target.rpartition(".")[0]
+            if target and target != name and not name.startswith(target + "."):
+                edges.add(target)
+        graph[name] = edges
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_the_package_imports_without_cycles() -> None:
+    graph = _graph()
+    assert "undemon.kitti.lidar" in graph and "undemon.config" in graph  # the walk saw the package
+    assert _cycles(graph) == []
+
+
+def test_the_cycle_finder_finds_a_cycle() -> None:
+    # The check above must be able to fail.
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_kitti_is_formats_only() -> None:
+    mods = _modules()
+    kitti = {name: path for name, path in mods.items() if name.startswith("undemon.kitti")}
+    assert {
+        "undemon.kitti.calib",
+        "undemon.kitti.splits",
+        "undemon.kitti.files",
+        "undemon.kitti.layout",
+    } <= set(kitti)
+    allowed_project = ("undemon.kitti", "undemon.errors", "undemon.io")
+    for name, path in kitti.items():
+        imports = _imports(name, path)
+        forbidden = [
+            i
+            for i in imports
+            if i.startswith(("torch.utils.data", "lightning", "pytorch_lightning"))
+            or (i.startswith("undemon") and not i.startswith(allowed_project))
+        ]
+        assert not forbidden, f"{name} imports {forbidden}"
+
+
+def test_the_config_module_imports_no_torch_at_import_time() -> None:
+    # Composing a config (and --help) stays fast: torch is imported only where a value is checked.
+    import subprocess
+    import sys
+
+    code = "import sys, undemon.config; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
