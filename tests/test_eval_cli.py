@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -247,7 +248,7 @@ def test_eval_cli_writes_the_results(
     report = json.loads((out / "eval_metrics.json").read_text())
     assert report["info"]["checkpoint"] == str(checkpoint.resolve())
     assert set(report["metrics"]) == {"abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"}
-    assert "| ours | MS | this run |" in done.stdout
+    assert re.search(r"^\| ours +\| MS +\| this run +\|", done.stdout, re.M), done.stdout
 
 
 @pytest.mark.slow
