@@ -1,4 +1,4 @@
-"""nox sessions: tests, slow tests, lint, typecheck, benchmarks.
+"""nox sessions: tests, slow tests, lint, typecheck, benchmarks, the stored notebook.
 
 Sessions reuse their virtualenv and install the CPU torch wheel before the project, so no CUDA build
 of torch is pulled in.
@@ -40,6 +40,13 @@ def lint(session: nox.Session) -> None:
 def typecheck(session: nox.Session) -> None:
     _install(session)
     session.run("mypy")
+
+
+@nox.session
+def notebook(session: nox.Session) -> None:
+    """Re-execute notebooks/results.ipynb and store it with its outputs."""
+    _install(session)
+    session.run("python", "notebooks/execute.py")
 
 
 @nox.session
