@@ -24,8 +24,8 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from undemon.config import register_configs
-from undemon.errors import UndemonError
-from undemon.train import resume_argv, run
+from undemon.errors import ConfigError, UndemonError
+from undemon.train import objective, resume_argv, run
 
 register_configs()
 
@@ -46,8 +46,11 @@ def main(cfg: DictConfig) -> float | None:
             raise
         _fail(err)
         return None
-    # The objective for sweepers.
-    return result.get("test", {}).get("abs_rel")
+    # The objective for sweepers (Optuna): the configured val/ or test/ metric.
+    value = objective(result, cfg.optimized_metric)
+    if value is None and HydraConfig.get().mode == RunMode.MULTIRUN:
+        raise ConfigError("optimized_metric", f"{cfg.optimized_metric} was not logged by this run")
+    return value
 
 
 if __name__ == "__main__":

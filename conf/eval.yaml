@@ -1,20 +1,21 @@
 # python eval.py ckpt_path=PATH [data=kitti_eigen data.root=DIR] [eval=eigen|kitti_stereo|odometry] [eval.KEY=VALUE]
 #
-#   python eval.py ckpt_path=logs/train/runs/<run>/checkpoints/last.ckpt          # synthetic world, Eigen-like
+#   python eval.py ckpt_path=logs/train/runs/<run>/checkpoints/last.ckpt          # the data it was trained on
 #   python eval.py ckpt_path=C data=kitti_eigen data.root=/data/kitti_raw         # Table 1, 80 m
 #   python eval.py ckpt_path=C data=kitti_eigen data.root=D eval.max_depth=50     # Table 1, 50 m
 #   python eval.py ckpt_path=C data=kitti_stereo data.root=/data/kitti_2015 eval=kitti_stereo      # Table 2
 #   python eval.py ckpt_path=C data=kitti_odometry data.root=/data/odometry eval=odometry         # Table 3
 #
 # `eval_schema` (undemon.config.EvalRunConfig) comes first: a misspelt key (eval.typo=1) fails at
-# composition. The `data` group is the training one (conf/data/); its test split is evaluated unless
-# `split` is set. With data=synthetic the protocol picks the synthetic world's matching dataset (raw /
-# kitti_stereo / odometry). Writes eval_metrics.json, per_image.csv, metrics.md (+ disparities.npy,
-# trajectories) into the run directory below. Every protocol key: undemon.config.EvalConfig.
+# composition. Without `data=`, the data config stored in the checkpoint is used (the data it was trained
+# on); `data=<group>` (conf/data/) names other data. Its test split is evaluated unless `split` is set.
+# Synthetic data switches to the protocol's dataset (raw / kitti_stereo / odometry). Writes
+# eval_metrics.json, per_image.csv, metrics.md (+ disparities.npy, trajectories) into the run directory
+# below. Every protocol key: undemon.config.EvalConfig.
 defaults:
   - eval_schema
   - _self_
-  - data: synthetic
+  - data: null
   - paths: default
   - eval: eigen
 
@@ -34,3 +35,15 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  help:
+    # Only eval.py's own groups (the conf/ folder is shared with train.py).
+    template: |
+      python eval.py ckpt_path=CKPT [group=option ...] [key=value ...]: evaluate a checkpoint.
+
+      == Configuration groups ==
+      ${undemon_config_groups:data,eval,paths}
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+      ${hydra.help.footer}

@@ -17,6 +17,8 @@ calib: null             # KITTI calib_cam_to_cam.txt: P_rect_02[0,0] rescaled by
 baseline: null          # metres; null: the checkpoint's training baseline (what the network learned)
 device: auto            # auto | cpu | cuda
 progress: true
+save_ply: false         # also <stem>.ply: coloured point cloud in metres (camera frame: x right, y down, z forward)
+ply_max_depth: 80.0     # metres; farther pixels (and the sky) are left out of the point cloud
 
 hydra:
   job:
@@ -25,3 +27,16 @@ hydra:
   run:
     dir: ${output}
   output_subdir: .hydra
+  help:
+    # predict.py has no config groups (the conf/ folder is shared with train.py): every option is a key.
+    template: |
+      python predict.py ckpt_path=CKPT input=PATH [output=DIR] [key=value ...]: disparity and metric depth
+      (and point clouds with save_ply=true) for your own images, folders or videos.
+
+      == Configuration groups ==
+      ${undemon_config_groups:}
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+      ${hydra.help.footer}

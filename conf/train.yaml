@@ -10,6 +10,9 @@
 #   python train.py experiment=paper_kitti   # the paper's recipe on KITTI (GPU)
 #   python train.py -m hparams_search=ablation   # model={d,d_dis,d_dis_p} x seed={0,1,2}
 #   python train.py resume=logs/train/runs/<date>   # continue that run in its own directory
+#   python train.py init_from=CKPT           # a new run starting from a checkpoint's weights (fine-tuning)
+#   python train.py debug=fast_dev_run       # debug=default|fast_dev_run|limit|overfit|profiler
+#   python train.py logger=wandb             # logger=tensorboard|csv|many|wandb|mlflow
 defaults:
   - train_schema
   - _self_
@@ -22,8 +25,10 @@ defaults:
   - hydra: default
   # The recipe: sizes, steps, lr for the chosen data (conf/experiment/).
   - experiment: synthetic
-  # Sweeps (`hparams_search=ablation`), off by default.
+  # Sweeps (`hparams_search=ablation`, `hparams_search=optuna`), off by default.
   - hparams_search: null
+  # Debugging runs (`debug=fast_dev_run`, `limit`, `overfit`, `profiler`, `default`), off by default.
+  - debug: null
   # Machine-specific, git-ignored overrides (e.g. a SLURM launcher), if conf/local/default.yaml exists.
   - optional local: default
 
@@ -33,6 +38,16 @@ seed: 0
 # null, or the directory of an earlier run to continue (same directory, from checkpoints/last.ckpt,
 # with that run's overrides).
 resume: null
+# lightning-hydra-template's spelling of resume: a run directory or its checkpoints/last.ckpt.
+ckpt_path: null
+# null, or a checkpoint whose weights start a new run (nets in both are loaded, the others start fresh).
+init_from: null
+# Labels of the run (metrics.json, the loggers, the log).
+tags: [dev]
+# Print the composed config as a tree at start (also saved as config_tree.txt in the run directory).
+print_config: true
+# What train.py returns to a Hydra sweeper (Optuna): val/<metric> or test/<metric>.
+optimized_metric: ${undemon_val_monitor:${data.mode}}
 # Test the trained model (and write metrics.json) after fitting.
 test: true
 # Weights to test: best (the checkpoint callback's monitor, e.g. val/abs_rel) or last.

@@ -13,14 +13,21 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
-from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
+from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from tensorboard.plugins.custom_scalar import layout_pb2
 from torch import Tensor
 from torch.utils.data import DataLoader
 
-from undemon.callbacks import ImageGrids, MetricTable, ReconstructionCurves, reconstruction_grids
+from undemon.callbacks import (
+    ImageGrids,
+    MetricTable,
+    ReconstructionCurves,
+    StepProgress,
+    TrajectoryPlot,
+    reconstruction_grids,
+)
 from undemon.errors import DataError
 from undemon.report import DEPTH_METRIC_NAMES, label
 
@@ -320,12 +327,15 @@ def test_callback_configs_compose_and_instantiate(
     built = {name: instantiate(node) for name, node in cfg.callbacks.items()}
     assert {name: type(cb) for name, cb in built.items()} == {
         "model_checkpoint": ModelCheckpoint,
-        "rich_progress_bar": RichProgressBar,
+        "progress_bar": StepProgress,
         "lr_monitor": LearningRateMonitor,
         "reconstruction_curves": ReconstructionCurves,
         "image_grids": ImageGrids,
         "metric_table": MetricTable,
+        "trajectory_plot": TrajectoryPlot,
     }
+    # The bar shows the metric the checkpoints are ranked by.
+    assert built["progress_bar"].metric == monitor
     ckpt = built["model_checkpoint"]
     # The checkpoint ranks by the metric the data mode's validation logs (odometry: poses, no depth).
     assert (ckpt.monitor, ckpt.mode, ckpt.save_top_k, ckpt.save_last) == (monitor, "min", 1, True)

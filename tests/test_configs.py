@@ -184,7 +184,9 @@ def test_run_and_sweep_dirs_come_from_paths(compose_train, tmp_path: Path) -> No
     run_dir = cfg.hydra.run.dir
     assert run_dir.startswith(f"{tmp_path / 'logs'}/train/runs/")
     assert cfg.hydra.sweep.dir.startswith(f"{tmp_path / 'logs'}/train/multiruns/")
-    assert OmegaConf.to_container(cfg.hydra.sweep)["subdir"] == "${hydra.job.num}"
+    assert OmegaConf.to_container(cfg.hydra.sweep)["subdir"] == (
+        "${undemon_job_dir:${hydra.job.override_dirname},${hydra.job.num}}"
+    )
 
 
 def test_resume_reuses_the_run_dir(compose_train, tmp_path: Path) -> None:

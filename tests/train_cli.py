@@ -24,7 +24,7 @@ FAST = (
     "baseline=false",
     "test_ckpt=last",
     "callbacks.image_grids=null",
-    "callbacks.rich_progress_bar=null",
+    "callbacks.progress_bar=null",
     "trainer.enable_progress_bar=false",
 )
 

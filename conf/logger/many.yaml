@@ -1,9 +1,5 @@
-# TensorBoard and CSV together.
-tensorboard:
-  save_dir: ${paths.output_dir}
-  name: tensorboard
-  version: ""
-csv:
-  save_dir: ${paths.output_dir}
-  name: csv
-  version: ""
+# TensorBoard and CSV together (`logger=many`). Another combination: a file like this one (in conf/logger/
+# or the git-ignored conf/local/) whose defaults list the loggers you want, e.g. tensorboard + wandb.
+defaults:
+  - tensorboard
+  - csv

@@ -135,6 +135,37 @@ def _posenet(state_dict: Mapping[str, Tensor], hparams: Mapping[str, Any], path:
     return net.eval()
 
 
+def load_net_weights(
+    nets: Mapping[str, nn.Module], state_dict: Mapping[str, Tensor], path: str | Path
+) -> tuple[list[str], dict[str, str]]:
+    """Fine-tuning: copy ``state_dict``'s ``<net>.*`` weights (from :func:`load_checkpoint`) into each net
+    of ``nets`` whose parameters they fit exactly (names and shapes); the others keep their fresh
+    initialisation. A net is loaded whole or not at all.
+
+    Returns:
+        ``(loaded net names, {fresh net name: why}``), e.g. ``{"posenet": "not in the checkpoint"}``.
+    """
+    loaded: list[str] = []
+    fresh: dict[str, str] = {}
+    for name, net in nets.items():
+        weights = _subnet_state(state_dict, name)
+        if not weights:
+            fresh[name] = "not in the checkpoint"
+            continue
+        own = net.state_dict()
+        if set(weights) != set(own):
+            fresh[name] = f"the checkpoint's {name} has other layers"
+            continue
+        differ = [k for k, v in own.items() if v.shape != weights[k].shape]
+        if differ:
+            shapes = f"{tuple(weights[differ[0]].shape)} vs {tuple(own[differ[0]].shape)}"
+            fresh[name] = f"{len(differ)} tensors of other shapes, e.g. {differ[0]} {shapes}"
+            continue
+        _load_into(net, weights, Path(path), name)
+        loaded.append(name)
+    return loaded, fresh
+
+
 _NO_POSENET = "no 'posenet.*' weights: the run had no PoseNet (model=d or model=d_dis)"
 
 

@@ -35,13 +35,11 @@ from undemon.errors import ConfigError
 __all__ = [
     "NETS",
     "AugmentConfig",
-    "CSVLoggerConfig",
     "CameraInfo",
     "DataConfig",
     "EvalConfig",
     "EvalRunConfig",
     "ExportConfig",
-    "LoggerConfig",
     "LossConfig",
     "LrMultConfig",
     "MetricsConfig",
@@ -50,7 +48,6 @@ __all__ = [
     "PathsConfig",
     "PredictConfig",
     "SyntheticConfig",
-    "TensorBoardLoggerConfig",
     "TrainConfig",
     "TrainerConfig",
     "register_configs",
@@ -369,40 +366,11 @@ class TrainerConfig:
     enable_checkpointing: bool | None = None
     detect_anomaly: bool = False
     fast_dev_run: Any = False
-    profiler: str | None = None
+    overfit_batches: Any = 0.0
+    #: ``null``, a Lightning profiler name (``simple``, ``advanced``, ``pytorch``) or an instantiable
+    #: ``_target_`` node (``conf/debug/profiler.yaml`` writes its report into the run directory).
+    profiler: Any = None
     default_root_dir: str | None = None
-
-
-# -------------------------------------------------------------------------------------------- logger
-@dataclass
-class TensorBoardLoggerConfig:
-    _target_: str = "lightning.pytorch.loggers.TensorBoardLogger"
-    save_dir: str = "${paths.output_dir}"
-    #: Fixed name + empty version: the event files go to ``<run dir>/tensorboard`` and a resumed run
-    #: appends to the same directory, so its curves continue.
-    name: str = "tensorboard"
-    version: str = ""
-    default_hp_metric: bool = False
-    log_graph: bool = False
-    prefix: str = ""
-
-
-@dataclass
-class CSVLoggerConfig:
-    _target_: str = "lightning.pytorch.loggers.CSVLogger"
-    save_dir: str = "${paths.output_dir}"
-    name: str = "csv"
-    version: str = ""
-    prefix: str = ""
-    flush_logs_every_n_steps: int = 100
-
-
-@dataclass
-class LoggerConfig:
-    """Loggers to attach (a ``null`` entry is off); ``logger=tensorboard`` (default), ``csv``, ``many``."""
-
-    tensorboard: TensorBoardLoggerConfig | None = None
-    csv: CSVLoggerConfig | None = None
 
 
 # --------------------------------------------------------------------------------------------- paths
@@ -445,6 +413,8 @@ class EvalConfig(MetricsConfig):
         device: ``auto`` (CUDA when available) | ``cpu`` | ``cuda``.
         gt_cache_dir: where the Eigen GT is cached per split (``None``: computed, not cached).
         method: label of our row in the markdown table.
+        sequence_metrics, segment_lengths, segment_step: odometry's whole-sequence metrics
+            (:func:`undemon.eval.pose.sequence_metrics`).
     """
 
     protocol: str = "eigen"
@@ -458,6 +428,13 @@ class EvalConfig(MetricsConfig):
     device: str = "auto"
     gt_cache_dir: str | None = None
     method: str = "ours"
+    #: odometry: whole-sequence ATE / RPE (Umeyama alignment, through evo) and KITTI's t_rel / r_rel of
+    #: the chained trajectory, besides the snippet errors.
+    sequence_metrics: bool = True
+    #: KITTI odometry segment lengths in metres (the devkit: 100, 200, ..., 800) and the step between
+    #: segment start frames (the devkit: 10).
+    segment_lengths: list[float] = field(default_factory=lambda: [100.0 * k for k in range(1, 9)])
+    segment_step: int = 10
 
     def validate(self, prefix: str = "eval") -> None:
         """Raise :class:`ConfigError` naming the first setting that cannot work."""
@@ -486,6 +463,13 @@ class EvalConfig(MetricsConfig):
         for key in ("batch_size", "num_workers"):
             if getattr(self, key) < (1 if key == "batch_size" else 0):
                 raise ConfigError(f"{prefix}.{key}", f"got {getattr(self, key)}")
+        if not self.segment_lengths or any(length <= 0 for length in self.segment_lengths):
+            raise ConfigError(
+                f"{prefix}.segment_lengths",
+                f"positive lengths in metres expected, got {self.segment_lengths}",
+            )
+        if self.segment_step < 1:
+            raise ConfigError(f"{prefix}.segment_step", f"at least 1 frame, got {self.segment_step}")
 
 
 @dataclass
@@ -497,7 +481,11 @@ class EvalRunConfig:
     ckpt_path: str = MISSING
     #: A split file overriding the data config's test split.
     split: str | None = None
-    data: DataConfig = MISSING
+    #: ``null``: the data the checkpoint was trained on (stored in its hyper_parameters), its test split.
+    data: DataConfig | None = None
+    #: Changes to the checkpoint's data config when ``data`` is ``null`` (eval.py turns ``data.KEY=V``
+    #: into ``++data_overrides.KEY=V`` then), e.g. ``{"root": "/elsewhere"}``.
+    data_overrides: dict[str, Any] = field(default_factory=dict)
     eval: EvalConfig = field(default_factory=EvalConfig)
     paths: PathsConfig = MISSING
 
@@ -518,6 +506,10 @@ class PredictConfig:
     baseline: float | None = None
     device: str = "auto"
     progress: bool = True
+    #: Also write ``<stem>.ply``: a coloured point cloud in metres (camera frame: x right, y down, z
+    #: forward) of every pixel with a depth in ``(0, ply_max_depth]``.
+    save_ply: bool = False
+    ply_max_depth: float = 80.0
 
 
 # -------------------------------------------------------------------------------------------- export
@@ -547,6 +539,19 @@ class TrainConfig:
     #: ``null`` or the directory of an earlier run: the run continues there from
     #: ``checkpoints/last.ckpt`` with that run's overrides (``hydra.run.dir`` is set to it).
     resume: str | None = None
+    #: lightning-hydra-template's spelling of ``resume``: a run directory or its
+    #: ``checkpoints/last.ckpt`` (``train.py`` turns it into ``resume=<run dir>``).
+    ckpt_path: str | None = None
+    #: ``null`` or a checkpoint whose weights start a *new* run (fine-tuning): the nets present in the
+    #: checkpoint and in this model are loaded, the others start fresh; optimizer and step start anew.
+    init_from: str | None = None
+    #: Labels of the run: in metrics.json, the loggers (wandb tags, TensorBoard hparams) and the log.
+    tags: list[str] = field(default_factory=lambda: ["dev"])
+    #: Print the composed config as a tree at start (and save it as ``config_tree.txt`` in the run dir).
+    print_config: bool = True
+    #: The metric ``train.py`` returns (the objective of a Hydra sweeper such as Optuna): ``val/<name>``
+    #: (the last validation) or ``test/<name>``.
+    optimized_metric: str = "${undemon_val_monitor:${data.mode}}"
     #: Test after training and write metrics.json.
     test: bool = True
     #: Weights to test: ``best`` (the checkpoint callback's best, falling back to the current weights)
@@ -559,7 +564,9 @@ class TrainConfig:
     model: ModelConfig = MISSING
     data: DataConfig = MISSING
     trainer: TrainerConfig = MISSING
-    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    #: Loggers by name, each an instantiable ``_target_`` node (``conf/logger/``) or ``null`` (off).
+    logger: dict[str, Any] = field(default_factory=dict)
+    #: Callbacks by name, each an instantiable ``_target_`` node (``conf/callbacks/``) or ``null``.
     callbacks: dict[str, Any] = field(default_factory=dict)
     paths: PathsConfig = MISSING
 
@@ -596,6 +603,38 @@ def checkpoint_filename(mode: str) -> str:
     return f"step_{{step:07d}}-{key.split('/')[-1]}_{{{key}:.4f}}"
 
 
+def config_groups_help(*groups: str) -> str:
+    """The ``--help`` lines ``group: option, option`` of the named config groups only
+    (``${undemon_config_groups:data,eval,paths}`` in a ``hydra.help.template``): eval.py and predict.py
+    share the ``conf/`` folder with train.py, and Hydra's ``$APP_CONFIG_GROUPS`` would list every group."""
+    if not groups:
+        return "(none: every option is a key=value below)\n"
+    from hydra.core.global_hydra import GlobalHydra
+
+    loader = GlobalHydra.instance().config_loader()
+    return "".join(f"{group}: {', '.join(sorted(loader.get_group_options(group)))}\n" for group in groups)
+
+
+#: Longest sweep-job directory name built from the overrides (file systems allow 255 bytes).
+_MAX_JOB_DIR = 200
+
+
+def job_dir_name(override_dirname: str, num: Any) -> str:
+    """A sweep job's sub-directory: its overrides, e.g. ``model=d,seed=1`` (``hydra.job.override_dirname``;
+    ``${undemon_job_dir:${hydra.job.override_dirname},${hydra.job.num}}``). A ``/`` in a value (a path)
+    becomes ``_`` so that the job stays one directory; a name too long for the file system is cut and
+    given a hash of the whole; a job without overrides is named by its number."""
+    import hashlib
+
+    name = str(override_dirname).replace("/", "_").replace("\\", "_")
+    if not name:
+        return str(num)
+    if len(name.encode()) > _MAX_JOB_DIR:
+        digest = hashlib.sha1(name.encode()).hexdigest()[:10]
+        name = name.encode()[: _MAX_JOB_DIR - 11].decode(errors="ignore") + "-" + digest
+    return name
+
+
 def register_configs() -> None:
     """Store the schemas in Hydra's ConfigStore (``train_schema``, ``eval_schema``, ``predict_schema``) and
     register the ``undemon_*`` resolvers; idempotent. The entry points call it before composing."""
@@ -611,6 +650,10 @@ def register_configs() -> None:
         OmegaConf.register_new_resolver("undemon_val_monitor", val_monitor)
     if not OmegaConf.has_resolver("undemon_checkpoint_filename"):
         OmegaConf.register_new_resolver("undemon_checkpoint_filename", checkpoint_filename)
+    if not OmegaConf.has_resolver("undemon_config_groups"):
+        OmegaConf.register_new_resolver("undemon_config_groups", config_groups_help)
+    if not OmegaConf.has_resolver("undemon_job_dir"):
+        OmegaConf.register_new_resolver("undemon_job_dir", job_dir_name)
 
 
 # -------------------------------------------------------------------------------------- validation
@@ -727,6 +770,16 @@ def validate_train_config(cfg: DictConfig) -> None:
         raise ConfigError("num_threads", f"must be >= 1 or null, got {cfg.num_threads}")
     if cfg.test_ckpt not in ("best", "last"):
         raise ConfigError("test_ckpt", f"'best' or 'last' expected, got {cfg.test_ckpt!r}")
+    if cfg.get("init_from") and (cfg.resume or cfg.get("ckpt_path")):
+        raise ConfigError(
+            "init_from",
+            "starts a new run from a checkpoint's weights, resume / ckpt_path continue one: give one",
+        )
+    stage, _, metric = str(cfg.optimized_metric).partition("/")
+    if stage not in ("val", "test") or not metric:
+        raise ConfigError(
+            "optimized_metric", f"'val/<metric>' or 'test/<metric>' expected, got {cfg.optimized_metric!r}"
+        )
 
 
 def dataclass_to_dict(obj: Any) -> dict[str, Any]:

@@ -132,6 +132,8 @@ class UnDEMoN(LightningModule):
         height, width: network input size (multiples of 32; PoseNet's FC layer depends on it).
         num_frames: snippet length of the temporal data (``>= 2`` with PoseNet).
         camera: the training camera (normalised intrinsics + baseline), stored for prediction.
+        data: the training data config as plain containers (stored only, for ``eval.py ckpt_path=C``
+            without ``data=``; ``None`` when unknown).
 
     Only plain containers go to ``save_hyperparameters``, so the checkpoint loads with
     ``torch.load(path, weights_only=True)`` and ``UnDEMoN.load_from_checkpoint(path)`` rebuilds the
@@ -145,6 +147,7 @@ class UnDEMoN(LightningModule):
         width: int = 512,
         num_frames: int = 3,
         camera: CameraInfo | Mapping[str, Any] | None = None,
+        data: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
         # Normalised through plain containers, so a config given as a dataclass and the same config read
@@ -161,6 +164,7 @@ class UnDEMoN(LightningModule):
                 "width": int(width),
                 "num_frames": int(num_frames),
                 "camera": dataclass_to_dict(cam),
+                "data": None if data is None else dict(data),
             }
         )
         self.dispnet = DispNet(max_disp=cfg.max_disp, init_disp=cfg.init_disp)
@@ -313,6 +317,12 @@ class UnDEMoN(LightningModule):
         b, n_src = sources.shape[:2]
         poses = self.posenet(torch.cat((left, sources.flatten(1, 2)), dim=1)).to(dtype)  # B,S,6
         return pose_vec_to_mat(poses.reshape(b * n_src, 6)).reshape(b, n_src, 4, 4)
+
+    @torch.no_grad()
+    def predict_source_transforms(self, batch: Mapping[str, Any]) -> Tensor:
+        """PoseNet's ``T_{t→source_i}`` ``B,S,4,4`` in float64 for a batch with ``sources`` (no grad; for
+        callbacks such as :class:`~undemon.callbacks.TrajectoryPlot`)."""
+        return self._source_transforms(batch, torch.float64)
 
     def _temporal_warp(
         self, batch: Mapping[str, Any], left_disps: list[Tensor], num_scales: int

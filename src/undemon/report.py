@@ -24,6 +24,21 @@ DEPTH_METRIC_NAMES: Final[tuple[str, ...]] = ("abs_rel", "sq_rel", "rmse", "rmse
 STEREO_METRIC_NAMES: Final[tuple[str, ...]] = (*DEPTH_METRIC_NAMES[:4], "d1_all", *DEPTH_METRIC_NAMES[4:])
 #: Snippet pose errors: ATE after per-snippet scale alignment, metric ATE (m), rotation error (rad).
 POSE_METRIC_NAMES: Final[tuple[str, ...]] = ("ate_aligned", "ate_metric", "re")
+#: Whole-sequence odometry errors (:func:`undemon.eval.pose.sequence_metrics`): ATE after Sim(3) and SE(3)
+#: Umeyama alignment (m), RPE between consecutive frames, KITTI's t_rel / r_rel over 100-800 m segments
+#: (as predicted, and after the Sim(3) scale), the Sim(3) scale, the GT path length and segment count.
+SEQUENCE_METRIC_NAMES: Final[tuple[str, ...]] = (
+    "ate",
+    "ate_se3",
+    "rpe_trans",
+    "rpe_rot",
+    "t_rel",
+    "r_rel",
+    "t_rel_scaled",
+    "scale",
+    "length",
+    "segments",
+)
 
 METRIC_LABELS: Final[dict[str, str]] = {
     "abs_rel": "Abs Rel",
@@ -37,6 +52,16 @@ METRIC_LABELS: Final[dict[str, str]] = {
     "ate_aligned": "ATE (scale-aligned)",
     "ate_metric": "ATE (m)",
     "re": "RE (rad)",
+    "ate": "ATE Sim(3) (m)",
+    "ate_se3": "ATE SE(3) (m)",
+    "rpe_trans": "RPE trans (m)",
+    "rpe_rot": "RPE rot (deg)",
+    "t_rel": "t_rel (%)",
+    "r_rel": "r_rel (deg/100 m)",
+    "t_rel_scaled": "t_rel Sim(3) scale (%)",
+    "scale": "Sim(3) scale",
+    "length": "length (m)",
+    "segments": "segments",
 }
 #: Accuracy metrics; the others are errors (lower is better).
 HIGHER_IS_BETTER: Final[frozenset[str]] = frozenset({"a1", "a2", "a3"})
@@ -148,6 +173,31 @@ def rich_table(title: str, rows: Mapping[str, Mapping[str, float]], names: Seque
     for row_label, values in rows.items():
         table.add_row(row_label, *(format_value(values[n]) if n in values else "-" for n in names))
     return table
+
+
+def config_tree(cfg: Any, first: Sequence[str] = ()) -> Any:
+    """A ``rich`` tree of a composed config (lightning-hydra-template's ``print_config_tree``): one branch per
+    top-level key (``first`` in that order, then the rest; ``hydra`` left out), each holding its YAML,
+    interpolations resolved where they can be (an unresolvable one is shown as written)."""
+    from omegaconf import DictConfig, OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+    from rich.syntax import Syntax
+    from rich.tree import Tree
+
+    tree = Tree("config", style="dim", guide_style="dim")
+    keys = [k for k in first if k in cfg] + [k for k in cfg if k not in first and k != "hydra"]
+    for key in keys:
+        branch = tree.add(str(key), style="bold", guide_style="dim")
+        node = OmegaConf.select(cfg, str(key), throw_on_resolution_failure=False)
+        if isinstance(node, DictConfig):
+            try:
+                text = OmegaConf.to_yaml(node, resolve=True)
+            except OmegaConfBaseException:
+                text = OmegaConf.to_yaml(node)
+        else:
+            text = str(node)
+        branch.add(Syntax(text.rstrip() or "{}", "yaml", theme="ansi_dark", background_color="default"))
+    return tree
 
 
 # -------------------------------------------------------------------------------------- machine use

@@ -18,6 +18,8 @@ What one run does, in order:
 
 from __future__ import annotations
 
+import importlib.util
+import io
 import logging
 import math
 import os
@@ -28,23 +30,27 @@ from typing import Any
 
 import hydra
 import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import InstantiationException
 from lightning.pytorch import Callback, Trainer, seed_everything
-from lightning.pytorch.callbacks import ModelCheckpoint, ProgressBar, RichProgressBar
+from lightning.pytorch.callbacks import ModelCheckpoint, ProgressBar
 from lightning.pytorch.loggers import Logger, TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
 
+from undemon.callbacks import StepProgress
+from undemon.checkpoint import load_checkpoint, load_net_weights
 from undemon.config import DataConfig, ModelConfig, dataclass_to_dict, to_dataclass, validate_train_config
 from undemon.data.datamodule import KittiDataModule
 from undemon.errors import ConfigError
 from undemon.eval.baseline import train_set_mean_baseline
-from undemon.io import atomic_write_json
+from undemon.io import atomic_write_json, atomic_write_text
 from undemon.model import UnDEMoN
-from undemon.report import DEPTH_METRIC_NAMES, POSE_METRIC_NAMES, MachineUsage, rich_table
+from undemon.report import DEPTH_METRIC_NAMES, POSE_METRIC_NAMES, MachineUsage, config_tree, rich_table
 from undemon.resilience import AtomicCheckpointIO, RNGStateCallback
 
 log = logging.getLogger(__name__)
 
-__all__ = ["METRICS_FILE", "resume_argv", "run"]
+__all__ = ["METRICS_FILE", "hparams_of", "objective", "resume_argv", "resume_dir_of", "run"]
 
 #: File written into the run directory at the end of a run.
 METRICS_FILE = "metrics.json"
@@ -78,9 +84,10 @@ def resume_argv(argv: Sequence[str]) -> list[str]:
     args = argv[1:]
     if "-m" in args or "--multirun" in args:
         return argv
+    args = _ckpt_path_as_resume(args)
     values = [a.split("=", 1)[1] for a in args if "=" in a and _override_key(a) == "resume"]
     if not values or values[-1] in ("null", "None", ""):
-        return argv
+        return [argv[0], *args]
     run_dir = Path(values[-1])
     if not run_dir.is_dir():
         raise ConfigError("resume", f"{run_dir} is not a run directory")
@@ -95,7 +102,45 @@ def resume_argv(argv: Sequence[str]) -> list[str]:
     return [argv[0], *old, *args]
 
 
+def resume_dir_of(ckpt_path: str | Path) -> Path:
+    """The run directory that ``ckpt_path=`` (lightning-hydra-template's spelling of ``resume``) names: the
+    directory itself, or ``<run dir>`` for ``<run dir>/checkpoints/last.ckpt``.
+
+    Raises:
+        ConfigError: (key ``ckpt_path``) for any other path: resuming continues a run from its last.ckpt.
+    """
+    path = Path(ckpt_path)
+    if path.is_dir():
+        return path
+    if path.name == LAST_CKPT and path.parent.name == CHECKPOINT_DIR:
+        return path.parent.parent
+    raise ConfigError(
+        "ckpt_path",
+        f"{path} is neither a run directory nor <run dir>/{CHECKPOINT_DIR}/{LAST_CKPT}: ckpt_path= continues "
+        "that run (as resume=); to start a new run from a checkpoint's weights use init_from=",
+    )
+
+
+def _ckpt_path_as_resume(args: Sequence[str]) -> list[str]:
+    """``ckpt_path=X`` -> ``resume=<run dir of X>`` (both given: a ConfigError naming ``ckpt_path``)."""
+    keys = [_override_key(a) for a in args]
+    if "ckpt_path" not in keys:
+        return list(args)
+    if "resume" in keys:
+        raise ConfigError("ckpt_path", "is another spelling of resume: give one of them")
+    out = []
+    for arg, key in zip(args, keys, strict=True):
+        value = arg.split("=", 1)[1] if "=" in arg else ""
+        if key == "ckpt_path" and value not in ("null", "None", ""):
+            arg = f"resume={resume_dir_of(value)}"
+        out.append(arg)
+    return out
+
+
 def _resume_checkpoint(cfg: DictConfig, out_dir: Path) -> str | None:
+    if cfg.resume in (None, "") and cfg.get("ckpt_path") not in (None, ""):
+        # Composed in-process (train.py itself turns ckpt_path= into resume= before Hydra composes).
+        cfg.resume = str(resume_dir_of(cfg.ckpt_path))
     if cfg.resume in (None, ""):
         # A job that SLURM requeued (submitit's max_num_timeout, a preemption) runs again with the same
         # config and run directory: it continues from its own last.ckpt instead of starting over. A new
@@ -120,29 +165,56 @@ def _is_local_zero() -> bool:
     return int(os.environ.get("LOCAL_RANK", "0")) == 0
 
 
-def _instantiate_callbacks(cfg: DictConfig) -> list[Callback]:
-    callbacks: list[Callback] = []
-    for name, node in (cfg.get("callbacks") or {}).items():
+#: Loggers whose package is an optional dependency: ``_target_`` module -> (package, pyproject extra).
+OPTIONAL_LOGGERS: dict[str, tuple[str, str]] = {
+    "lightning.pytorch.loggers.wandb": ("wandb", "wandb"),
+    "lightning.pytorch.loggers.mlflow": ("mlflow", "mlflow"),
+}
+
+
+def _instantiate_group(cfg: DictConfig, group: str) -> list[Any]:
+    """Every non-null entry of the mapping ``cfg.<group>`` instantiated by its ``_target_``, in order.
+
+    Raises:
+        ConfigError: naming ``<group>.<name>`` for an entry that is not a ``_target_`` node, whose optional
+            package is not installed, or that cannot be built.
+    """
+    nodes = cfg.get(group) or {}
+    if not isinstance(nodes, DictConfig):
+        raise ConfigError(group, f"expected a mapping of name: {{_target_: ...}} entries, got {nodes!r}")
+    out = []
+    for name, node in nodes.items():
+        key = f"{group}.{name}"
         if node is None:
             continue
-        if not isinstance(node, DictConfig) or "_target_" not in node:
-            raise ConfigError(f"callbacks.{name}", "expected a node with a _target_ (or null)")
-        callbacks.append(hydra.utils.instantiate(node))
+        target = node.get("_target_") if isinstance(node, DictConfig) else None
+        if not isinstance(target, str) or not target:
+            raise ConfigError(key, f"expected a node with a _target_ (or null), got {node!r}")
+        package = next((p for prefix, p in OPTIONAL_LOGGERS.items() if target.startswith(prefix)), None)
+        if package is not None and importlib.util.find_spec(package[0]) is None:
+            raise ConfigError(
+                key, f"{target} needs the optional package {package[0]}: pip install 'undemon[{package[1]}]'"
+            )
+        try:
+            out.append(hydra.utils.instantiate(node))
+        except InstantiationException as err:
+            cause = err.__cause__ or err
+            raise ConfigError(key, f"cannot build {target}: {str(cause).splitlines()[0]}") from None
+    return out
+
+
+def _instantiate_callbacks(cfg: DictConfig) -> list[Callback]:
+    callbacks: list[Callback] = _instantiate_group(cfg, "callbacks")
     if not cfg.trainer.enable_progress_bar:
         # trainer.enable_progress_bar=false wins over a configured progress bar (Lightning refuses both).
         return [c for c in callbacks if not isinstance(c, ProgressBar)]
     if not any(isinstance(c, ProgressBar) for c in callbacks):
-        callbacks.append(RichProgressBar())
+        callbacks.append(StepProgress())
     return callbacks
 
 
 def _instantiate_loggers(cfg: DictConfig) -> list[Logger]:
-    loggers: list[Logger] = []
-    for name in ("tensorboard", "csv"):
-        node = cfg.logger.get(name)
-        if node is not None:
-            loggers.append(hydra.utils.instantiate(node))
-    return loggers
+    return _instantiate_group(cfg, "logger")
 
 
 def _trainer_kwargs(cfg: DictConfig) -> dict[str, Any]:
@@ -156,12 +228,17 @@ def _trainer_kwargs(cfg: DictConfig) -> dict[str, Any]:
         kwargs["deterministic"] = "warn" if on_gpu else True
     if kwargs.get("default_root_dir") is None:
         kwargs["default_root_dir"] = cfg.paths.output_dir
+    if isinstance(kwargs.get("profiler"), dict):
+        # conf/debug/profiler.yaml: a profiler node (Lightning takes a name or a Profiler object).
+        kwargs["profiler"] = hydra.utils.instantiate(cfg.trainer.profiler)
     return kwargs
 
 
 def build(cfg: DictConfig) -> tuple[KittiDataModule, UnDEMoN, Trainer]:
     """Datamodule (data prepared), model and trainer of a composed config (no fitting)."""
     data_cfg = to_dataclass(cfg.data, DataConfig)
+    # Read before the (possibly long) data preparation: a bad checkpoint fails at once.
+    init_state = load_checkpoint(cfg.init_from)[0] if cfg.get("init_from") else None
     datamodule = KittiDataModule(data_cfg)
     if _is_local_zero():
         datamodule.prepare_data()
@@ -172,7 +249,10 @@ def build(cfg: DictConfig) -> tuple[KittiDataModule, UnDEMoN, Trainer]:
         width=data_cfg.width,
         num_frames=data_cfg.num_frames,
         camera={k: camera[k] for k in ("fx", "fy", "cx", "cy", "baseline")},
+        data=_stored_data_config(data_cfg),
     )
+    if init_state is not None:
+        _init_weights(model, init_state, cfg.init_from)
     callbacks = _instantiate_callbacks(cfg)
     if not any(isinstance(c, RNGStateCallback) for c in callbacks):
         # Exact resume: every rank's RNG state goes into the checkpoint (undemon.resilience).
@@ -185,6 +265,24 @@ def build(cfg: DictConfig) -> tuple[KittiDataModule, UnDEMoN, Trainer]:
         plugins=[AtomicCheckpointIO()],
     )
     return datamodule, model, trainer
+
+
+def _stored_data_config(data: DataConfig) -> dict[str, Any]:
+    """The data config kept in the checkpoint (plain containers), so that ``eval.py ckpt_path=C`` evaluates
+    the test split of the data the model was trained on; the root made absolute (eval may run elsewhere)."""
+    stored = dataclass_to_dict(data)
+    stored["root"] = str(Path(data.root).resolve())
+    return stored
+
+
+def _init_weights(model: UnDEMoN, state_dict: Mapping[str, torch.Tensor], path: str) -> None:
+    """Fine-tuning: load the checkpoint's weights of the nets it shares with ``model``; list both kinds."""
+    loaded, fresh = load_net_weights(model.nets(), state_dict, path)
+    if _is_local_zero():
+        log.info("init_from %s: loaded %s", path, ", ".join(loaded) or "no net")
+        if fresh:
+            reasons = "; ".join(f"{net} ({why})" for net, why in fresh.items())
+            log.info("init_from %s: starting fresh: %s", path, reasons)
 
 
 # ----------------------------------------------------------------------------------------- outputs
@@ -275,10 +373,13 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         torch.set_num_threads(int(cfg.num_threads))
     seed_everything(int(cfg.seed), workers=True)
 
+    if cfg.print_config and _is_local_zero() and int(os.environ.get("NODE_RANK", "0")) == 0:
+        _print_config(cfg, out_dir)
     datamodule, model, trainer = build(cfg)
     tb_dir = _tensorboard_dir(trainer)
     if trainer.is_global_zero:
         log.info("run directory: %s", out_dir)
+        log.info("tags: %s", ", ".join(cfg.tags) or "(none)")
         if tb_dir:
             log.info("TensorBoard: tensorboard --logdir %s", tb_dir)
     data_seconds = time.perf_counter() - start
@@ -296,6 +397,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         "model": cfg.model.name,
         "nets": list(cfg.model.nets),
         "seed": int(cfg.seed),
+        "tags": list(cfg.tags),
+        "init_from": cfg.get("init_from"),
         # How val/test were measured (the baseline row uses the same crop, caps and ground truth).
         "protocol": {**dataclass_to_dict(model.cfg.metrics), "gt_source": datamodule.config.gt_source},
         "steps": _trained_steps(trainer, last),
@@ -324,11 +427,76 @@ def run(cfg: DictConfig) -> dict[str, Any]:
             )
     result["seconds"] = round(time.perf_counter() - start, 2)
     result["machine"] = usage_start.since()
+    _log_final_metrics(trainer, cfg, result)
     if trainer.is_global_zero:
         if cfg.test:
             atomic_write_json(out_dir / METRICS_FILE, result)
         _report(result, tb_dir)
     return result
+
+
+def objective(result: Mapping[str, Any], name: str) -> float | None:
+    """The value of ``optimized_metric`` (``val/<metric>`` or ``test/<metric>``) in a run's result, the
+    number ``train.py`` returns to a Hydra sweeper; ``None`` when the run did not log it."""
+    stage, _, metric = name.partition("/")
+    value = (result.get(stage) or {}).get(metric)
+    return None if value is None else float(value)
+
+
+#: Config sections that describe the run (the others say where files go or what is drawn).
+_HPARAM_SECTIONS = ("model", "data", "trainer")
+
+
+def hparams_of(cfg: DictConfig) -> dict[str, Any]:
+    """The composed config as flat hyperparameters (``model.optim.lr``, ``data.height`` ...) plus
+    ``seed``, ``tags``, ``init_from`` and the command-line ``overrides`` (what tells sweep jobs apart)."""
+    params: dict[str, Any] = {}
+
+    def flatten(prefix: str, value: Any) -> None:
+        if isinstance(value, Mapping):
+            for key, item in value.items():
+                flatten(f"{prefix}.{key}", item)
+        else:
+            params[prefix] = value if isinstance(value, (int, float, str, bool)) else str(value)
+
+    for section in _HPARAM_SECTIONS:
+        flatten(section, OmegaConf.to_container(cfg[section], resolve=True))
+    params.update(seed=int(cfg.seed), tags=",".join(cfg.tags), init_from=str(cfg.get("init_from")))
+    if HydraConfig.initialized():
+        params["overrides"] = " ".join(HydraConfig.get().overrides.task) or "(none)"
+    return params
+
+
+def _log_final_metrics(trainer: Trainer, cfg: DictConfig, result: Mapping[str, Any]) -> None:
+    """The last validation's and the test's metrics as ``hp/val/<m>``, ``hp/test/<m>``: with the flat
+    config into TensorBoard's HParams view (one row per run, so sweep jobs compare side by side), as plain
+    metrics into every other logger. Loggers write on rank 0 only."""
+    metrics = {
+        f"hp/{stage}/{name}": value
+        for stage in ("val", "test")
+        for name, value in (result.get(stage) or {}).items()
+        if value is not None and not name.endswith("_std")
+    }
+    if not metrics:
+        return
+    params = hparams_of(cfg)
+    for logger in trainer.loggers:
+        if isinstance(logger, TensorBoardLogger):
+            logger.log_hyperparams(params, metrics=metrics, step=trainer.global_step)
+        else:
+            logger.log_metrics(metrics, step=trainer.global_step)
+        logger.save()
+
+
+def _print_config(cfg: DictConfig, out_dir: Path) -> None:
+    """The composed config as a rich tree on the console and in ``<run dir>/config_tree.txt``."""
+    from rich.console import Console
+
+    tree = config_tree(cfg, first=("task_name", "tags", "seed", "model", "data", "trainer"))
+    Console().print(tree)
+    console = Console(record=True, width=120, file=io.StringIO())
+    console.print(tree)
+    atomic_write_text(out_dir / "config_tree.txt", console.export_text())
 
 
 def finite_or_none(value: float) -> float | None:

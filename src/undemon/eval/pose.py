@@ -19,12 +19,15 @@ inverse poses; :func:`window_snippet` and :func:`steps_from_windows` convert.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
+from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_matrix_to_quaternion
 from PIL import Image, ImageDraw
 from torch import Tensor
 
@@ -232,28 +235,19 @@ class PoseMetrics(PerImageMetric):
 
 
 def rotation_to_quaternion(rotation: ArrayLike) -> tuple[float, float, float, float]:
-    """Unit quaternion ``(qx, qy, qz, qw)``, ``qw >= 0``, of one ``[3, 3]`` rotation.
-
-    Shepperd's method: solve from the largest of ``w², x², y², z²`` so that the division is well
-    conditioned (the trace formula alone breaks down near 180°).
-    """
-    r = _f64(rotation).tolist()
-    trace = r[0][0] + r[1][1] + r[2][2]
-    if trace >= max(r[0][0], r[1][1], r[2][2]):
-        w = math.sqrt(1.0 + trace) / 2
-        x, y, z = (r[2][1] - r[1][2]) / (4 * w), (r[0][2] - r[2][0]) / (4 * w), (r[1][0] - r[0][1]) / (4 * w)
-    elif r[0][0] >= r[1][1] and r[0][0] >= r[2][2]:
-        x = math.sqrt(1.0 + r[0][0] - r[1][1] - r[2][2]) / 2
-        w, y, z = (r[2][1] - r[1][2]) / (4 * x), (r[0][1] + r[1][0]) / (4 * x), (r[0][2] + r[2][0]) / (4 * x)
-    elif r[1][1] >= r[2][2]:
-        y = math.sqrt(1.0 - r[0][0] + r[1][1] - r[2][2]) / 2
-        w, x, z = (r[0][2] - r[2][0]) / (4 * y), (r[0][1] + r[1][0]) / (4 * y), (r[1][2] + r[2][1]) / (4 * y)
-    else:
-        z = math.sqrt(1.0 - r[0][0] - r[1][1] + r[2][2]) / 2
-        w, x, y = (r[1][0] - r[0][1]) / (4 * z), (r[0][2] + r[2][0]) / (4 * z), (r[1][2] + r[2][1]) / (4 * z)
-    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    """Unit quaternion ``(qx, qy, qz, qw)``, ``qw >= 0``, of one ``[3, 3]`` rotation (kornia's
+    ``rotation_matrix_to_quaternion``, which returns ``w, x, y, z`` with either sign)."""
+    w, x, y, z = rotation_matrix_to_quaternion(_f64(rotation)[None])[0].tolist()
     sign = 1.0 if w >= 0 else -1.0
-    return sign * x / norm, sign * y / norm, sign * z / norm, sign * w / norm
+    # + 0.0 turns a -0.0 into 0.0, so the identity is written as 0 0 0 1.
+    return sign * x + 0.0, sign * y + 0.0, sign * z + 0.0, sign * w + 0.0
+
+
+def quaternion_to_rotation(quaternion: Sequence[float] | ArrayLike) -> Tensor:
+    """``[3, 3]`` rotation of a quaternion ``(qx, qy, qz, qw)`` (the TUM order; normalised first)."""
+    x, y, z, w = _f64(quaternion).tolist()
+    q = torch.tensor([w, x, y, z], dtype=torch.float64)
+    return quaternion_to_rotation_matrix(q / q.norm())
 
 
 def write_tum_trajectory(path: str | Path, timestamps: Sequence[float] | ArrayLike, poses: ArrayLike) -> None:
@@ -291,10 +285,18 @@ def _nice_step(span: float, ticks: int = 5) -> float:
 def plot_trajectory_png(
     path: str | Path, gt_xyz: ArrayLike, pred_xyz: ArrayLike, title: str = "", size: int = 800
 ) -> None:
-    """Top-down plot (x to the right, z up) of the GT and predicted positions ``[N, 3]``, equal aspect.
+    """:func:`trajectory_image` written atomically as PNG."""
+    image = trajectory_image(gt_xyz, pred_xyz, title, size)
+    with atomic_open(path) as handle:
+        image.save(handle, format="PNG")
+
+
+def trajectory_image(gt_xyz: ArrayLike, pred_xyz: ArrayLike, title: str = "", size: int = 800) -> Image.Image:
+    """Top-down plot (x to the right, z up) of the GT and predicted positions ``[N, 3]``, equal aspect,
+    as a ``size x size`` RGB image (``eval.py``'s PNG, the TensorBoard image of odometry training runs).
 
     Drawn with PIL (no plotting dependency): axes with metre ticks, the two polylines, start markers and a
-    legend; written atomically as PNG.
+    legend.
     """
     gt, pred = _f64(gt_xyz)[:, [0, 2]], _f64(pred_xyz)[:, [0, 2]]
     both = torch.cat([gt, pred])
@@ -344,5 +346,157 @@ def plot_trajectory_png(
         y = legend_y + 16 * row
         draw.line((legend_x, y + 6, legend_x + 25, y + 6), fill=colour, width=2)
         draw.text((legend_x + 32, y), label, fill="black")
-    with atomic_open(path) as handle:
-        image.save(handle, format="PNG")
+    return image
+
+
+# --------------------------------------------------------------------------------------------------
+# Whole-sequence errors: ATE / RPE through evo, KITTI's t_rel / r_rel
+# --------------------------------------------------------------------------------------------------
+
+#: The KITTI odometry devkit's segment lengths (m) and the step between segment start frames.
+KITTI_SEGMENT_LENGTHS: tuple[float, ...] = tuple(100.0 * k for k in range(1, 9))
+KITTI_SEGMENT_STEP = 10
+
+
+def evo_missing_reason() -> str | None:
+    """Why the whole-sequence metrics cannot run here (``evo`` not installed), or ``None``."""
+    if importlib.util.find_spec("evo") is None:
+        return "needs the optional evo package: pip install 'undemon[odometry]'"
+    return None
+
+
+def path_distances(poses: ArrayLike) -> np.ndarray:
+    """Distance travelled from frame 0 to each frame ``[N]`` (the devkit's ``trajectoryDistances``)."""
+    xyz = _f64(poses)[:, :3, 3].numpy()
+    steps = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def segment_errors(
+    gt_poses: ArrayLike,
+    pred_poses: ArrayLike,
+    lengths: Sequence[float] = KITTI_SEGMENT_LENGTHS,
+    step: int = KITTI_SEGMENT_STEP,
+) -> np.ndarray:
+    """Per-segment errors of the KITTI odometry devkit (``calcSequenceErrors``), ``[M, 3]`` rows
+    ``(length, t_err / length, r_err / length)`` in (m, 1, rad/m).
+
+    A segment starts at every ``step``-th frame and ends at the first frame whose GT path distance exceeds
+    the start's by more than ``length``; segments that would run past the end are left out. Its error is
+    ``E = inv(inv(P_first)·P_last) · inv(G_first)·G_last`` (prediction P, ground truth G): the translation
+    error is ``|t(E)|``, the rotation error the angle ``acos((trace(R(E)) - 1) / 2)``, both divided by the
+    nominal ``length`` as the devkit does.
+
+    Args:
+        gt_poses, pred_poses: ``[N, 4, 4]`` poses (camera -> reference, KITTI ``poses/XX.txt``).
+    """
+    gt, pred = _f64(gt_poses), _f64(pred_poses)
+    if gt.shape != pred.shape or gt.dim() != 3 or gt.shape[-2:] != (4, 4):
+        raise ValueError(f"expected two [N, 4, 4] arrays, got {tuple(gt.shape)} and {tuple(pred.shape)}")
+    dist = path_distances(gt)
+    rows = []
+    for first in range(0, len(dist), step):
+        for length in lengths:
+            beyond = np.nonzero(dist[first:] > dist[first] + length)[0]
+            if not len(beyond):
+                continue
+            last = first + int(beyond[0])
+            delta_gt = torch.linalg.solve(gt[first], gt[last])
+            delta_pred = torch.linalg.solve(pred[first], pred[last])
+            error = torch.linalg.solve(delta_pred, delta_gt)
+            cos = float((error[0, 0] + error[1, 1] + error[2, 2] - 1.0) / 2.0)
+            r_err = math.acos(max(min(cos, 1.0), -1.0))
+            t_err = float(error[:3, 3].norm())
+            rows.append((float(length), t_err / length, r_err / length))
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+
+
+def kitti_relative_errors(
+    gt_poses: ArrayLike,
+    pred_poses: ArrayLike,
+    lengths: Sequence[float] = KITTI_SEGMENT_LENGTHS,
+    step: int = KITTI_SEGMENT_STEP,
+) -> tuple[float | None, float | None, int]:
+    """KITTI odometry ``(t_rel %, r_rel deg/100 m, number of segments)``: the means over every segment of
+    :func:`segment_errors` (all lengths pooled, as the devkit's averages), times 100 and
+    ``100·180/π``. ``None`` when the sequence is shorter than the shortest segment."""
+    errors = segment_errors(gt_poses, pred_poses, lengths, step)
+    if not len(errors):
+        return None, None, 0
+    return (
+        float(errors[:, 1].mean() * 100.0),
+        float(errors[:, 2].mean() * 180.0 / math.pi * 100.0),
+        len(errors),
+    )
+
+
+def _evo_trajectory(poses: Tensor, timestamps: np.ndarray) -> Any:
+    from evo.core.trajectory import PoseTrajectory3D
+
+    return PoseTrajectory3D(
+        poses_se3=list(poses.numpy()), timestamps=np.asarray(timestamps, dtype=np.float64)
+    )
+
+
+def sequence_metrics(
+    gt_poses: ArrayLike,
+    pred_poses: ArrayLike,
+    timestamps: Sequence[float] | np.ndarray | None = None,
+    lengths: Sequence[float] = KITTI_SEGMENT_LENGTHS,
+    step: int = KITTI_SEGMENT_STEP,
+) -> dict[str, float | None]:
+    """Whole-sequence errors of a predicted trajectory (:data:`~undemon.report.SEQUENCE_METRIC_NAMES`).
+
+    * ``ate``: RMSE of the positions after Umeyama's Sim(3) alignment (rotation, translation and scale:
+      the monocular convention; evo's ``align(correct_scale=True)``), m; ``scale`` is that alignment's
+      scale factor;
+    * ``ate_se3``: the same after a rigid SE(3) alignment (the metric scale a stereo-trained model has), m;
+    * ``rpe_trans`` (m), ``rpe_rot`` (deg): RMSE of the relative pose error between consecutive frames
+      (evo's RPE, delta 1 frame) of the Sim(3)-aligned trajectory;
+    * ``t_rel`` (%), ``r_rel`` (deg/100 m): the KITTI odometry errors (:func:`kitti_relative_errors`) of
+      the trajectory as predicted; ``t_rel_scaled``: t_rel after the Sim(3) scale (rotations and rigid
+      motions cancel in the segment errors, the scale does not);
+    * ``length``: the GT path length (m); ``segments``: how many segments t_rel / r_rel average.
+
+    The Sim(3) / SE(3) values are ``None`` when Umeyama's alignment is undefined (positions on one
+    line); t_rel / r_rel are ``None`` when the path is shorter than the shortest segment length.
+
+    Args:
+        gt_poses, pred_poses: ``[N, 4, 4]`` poses (camera -> reference), frame-aligned.
+        timestamps: ``[N]`` seconds (default ``0, 0.1, ...``: KITTI's 10 Hz).
+    """
+    from evo.core import metrics
+    from evo.core.geometry import GeometryException
+
+    gt, pred = _f64(gt_poses), _f64(pred_poses)
+    if gt.shape != pred.shape or gt.dim() != 3 or gt.shape[0] < 2:
+        raise ValueError(f"expected two [N >= 2, 4, 4] arrays, got {tuple(gt.shape)} and {tuple(pred.shape)}")
+    stamps = np.arange(gt.shape[0]) / 10.0 if timestamps is None else np.asarray(timestamps, dtype=np.float64)
+    t_rel, r_rel, count = kitti_relative_errors(gt, pred, lengths, step)
+    out: dict[str, float | None] = dict.fromkeys(
+        ("ate", "ate_se3", "rpe_trans", "rpe_rot", "t_rel_scaled", "scale"), None
+    )
+    out.update(t_rel=t_rel, r_rel=r_rel, length=float(path_distances(gt)[-1]), segments=float(count))
+    reference = _evo_trajectory(gt, stamps)
+    try:
+        sim3 = _evo_trajectory(pred, stamps)
+        _, _, scale = sim3.align(reference, correct_scale=True)
+        se3 = _evo_trajectory(pred, stamps)
+        se3.align(reference, correct_scale=False)
+    except GeometryException:  # degenerate covariance: the positions lie on a line (or a point)
+        return out
+
+    def statistic(metric: Any, estimate: Any) -> float:
+        metric.process_data((reference, estimate))
+        return float(metric.get_statistic(metrics.StatisticsType.rmse))
+
+    relation = metrics.PoseRelation
+    out["ate"] = statistic(metrics.APE(relation.translation_part), sim3)
+    out["ate_se3"] = statistic(metrics.APE(relation.translation_part), se3)
+    out["rpe_trans"] = statistic(metrics.RPE(relation.translation_part, delta=1, all_pairs=False), sim3)
+    out["rpe_rot"] = statistic(metrics.RPE(relation.rotation_angle_deg, delta=1, all_pairs=False), sim3)
+    out["scale"] = float(scale)
+    scaled = pred.clone()
+    scaled[:, :3, 3] *= float(scale)
+    out["t_rel_scaled"] = kitti_relative_errors(gt, scaled, lengths, step)[0]
+    return out

@@ -9,28 +9,32 @@ Three protocols:
   → :class:`~undemon.eval.metrics.DepthMetrics`;
 * ``kitti_stereo`` (KITTI 2015 ``training``): ``disp_noc_0`` GT → :class:`~undemon.eval.stereo.StereoMetrics`;
 * ``odometry``: PoseNet on every n-frame window of each sequence → snippet ATE / RE
-  (:class:`~undemon.eval.pose.PoseMetrics`) and the chained full trajectory.
+  (:class:`~undemon.eval.pose.PoseMetrics`) and the chained full trajectory, with its whole-sequence
+  errors (:func:`~undemon.eval.pose.sequence_metrics`).
 
 Files written into ``output_dir`` (each atomically, and only once every number has been computed, so a
 failing run leaves none of them): ``eval_metrics.json`` (metrics, counts, split file, data root, every
 setting), ``per_image.csv`` (``per_snippet.csv`` for odometry), ``metrics.md`` (our row under the
 paper's), ``disparities.npy`` (+ ``disparities_pp.npy``) with ``save_predictions``; for odometry
-``trajectory_<seq>_{pred,gt}.{tum,kitti}.txt`` and ``trajectory_<seq>.png``.
+``trajectory_<seq>_{pred,gt}.{tum,kitti}.txt``, ``trajectory_<seq>.png`` and, with
+``eval.sequence_metrics``, ``sequence_metrics.csv`` (whole-sequence ATE / RPE / t_rel / r_rel per sequence,
+also in ``eval_metrics.json["sequences"]`` and under the table of ``metrics.md``).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, Dataset
 
@@ -49,7 +53,9 @@ from undemon.eval.metrics import DepthMetrics
 from undemon.eval.pose import (
     PoseMetrics,
     chain_steps,
+    evo_missing_reason,
     plot_trajectory_png,
+    sequence_metrics,
     snippet_poses,
     steps_from_windows,
     window_from_sources,
@@ -69,11 +75,17 @@ from undemon.kitti.splits import SplitEntry, parse_split_file
 from undemon.report import (
     DEPTH_METRIC_NAMES,
     POSE_METRIC_NAMES,
+    SEQUENCE_METRIC_NAMES,
     STEREO_METRIC_NAMES,
     comparison_table,
     csv_text,
     dict_rows,
+    format_value,
+    label,
+    markdown_table,
 )
+
+log = logging.getLogger(__name__)
 
 # --------------------------------------------------------------------------------------------------
 # Model pass
@@ -225,6 +237,9 @@ class _Result:
     published: Sequence[PublishedRow]
     columns: Sequence[str]
     files: dict[str, Writer]
+    #: More markdown after the comparison table, and more entries of ``eval_metrics.json``.
+    markdown: str = ""
+    report: dict[str, Any] = field(default_factory=dict)
 
 
 def _timestamps(path: Path, count: int) -> np.ndarray:
@@ -370,6 +385,10 @@ def _eval_stereo(dispnet: nn.Module, job: _Job) -> _Result:
 
 def _eval_odometry(posenet: nn.Module, job: _Job) -> _Result:
     settings, length = job.settings, job.settings.snippet_length
+    missing = evo_missing_reason() if settings.sequence_metrics else None
+    if missing:
+        raise ConfigError("eval.sequence_metrics", f"{missing} (or set eval.sequence_metrics=false)")
+    sequences: dict[str, dict[str, Any]] = {}
     num_frames = int(cast(int, posenet.num_frames))
     target = target_position(num_frames)
     metric = PoseMetrics(keep_per_image=True)
@@ -414,6 +433,14 @@ def _eval_odometry(posenet: nn.Module, job: _Job) -> _Result:
         snippet_info += [{"sequence": sequence, "start_frame": frames[s]} for s in starts]
 
         stamps = _timestamps(OdometryLayout(job.root).times(sequence), len(poses))[frames]
+        if settings.sequence_metrics:
+            started = time.perf_counter()
+            values = sequence_metrics(gt, trajectory, stamps, settings.segment_lengths, settings.segment_step)
+            sequences[sequence] = {"frames": len(frames), **values}
+            job.timing["sequence_metrics"] = job.timing.get("sequence_metrics", 0.0) + (
+                time.perf_counter() - started
+            )
+            _warn_undefined(sequence, values, settings.segment_lengths)
         name = f"trajectory_{sequence}"
         files[f"{name}_pred.tum.txt"] = partial(write_tum_trajectory, timestamps=stamps, poses=trajectory)
         files[f"{name}_gt.tum.txt"] = partial(write_tum_trajectory, timestamps=stamps, poses=gt)
@@ -432,9 +459,50 @@ def _eval_odometry(posenet: nn.Module, job: _Job) -> _Result:
     columns = list(
         dict.fromkeys([k for row in published for k in row.values] + [k for k in metric_row if "/" in k])
     )
+    markdown, report = "", {}
+    if sequences:
+        names = ["frames", *SEQUENCE_METRIC_NAMES]
+        files["sequence_metrics.csv"] = _csv_writer(
+            [{"sequence": seq, **values} for seq, values in sequences.items()], ["sequence", *names]
+        )
+        table = markdown_table(
+            ["sequence", *(label(n) for n in names)],
+            [[seq, *(format_value(values[n]) for n in names)] for seq, values in sequences.items()],
+        )
+        lengths = ", ".join(f"{v:g}" for v in settings.segment_lengths)
+        markdown = (
+            "\n## Whole sequences (chained prediction)\n\n"
+            f"ATE / RPE after Umeyama alignment (evo); t_rel / r_rel over {lengths} m segments every "
+            f"{settings.segment_step} frames (KITTI devkit).\n\n{table}"
+        )
+        report = {"sequences": sequences}
     return _Result(
-        _numbers(metric.compute()), metric.counts(), [metric_row, aligned_row], published, columns, files
+        _numbers(metric.compute()),
+        metric.counts(),
+        [metric_row, aligned_row],
+        published,
+        columns,
+        files,
+        markdown,
+        report,
     )
+
+
+def _warn_undefined(sequence: str, values: Mapping[str, Any], lengths: Sequence[float]) -> None:
+    """Say why a whole-sequence metric has no value (it is written as ``null`` / ``-``)."""
+    if values["t_rel"] is None:
+        log.warning(
+            "sequence %s: t_rel / r_rel undefined, its path (%.1f m) is shorter than the shortest segment "
+            "(%g m; eval.segment_lengths)",
+            sequence,
+            values["length"],
+            min(lengths),
+        )
+    if values["ate"] is None:
+        log.warning(
+            "sequence %s: ATE / RPE undefined, Umeyama alignment needs positions that do not lie on one line",
+            sequence,
+        )
 
 
 def evaluate(
@@ -493,8 +561,10 @@ def evaluate(
     }
     if settings.protocol == "odometry":
         report["table"] = result.rows
+    report.update(result.report)
     title = f"# {settings.protocol} evaluation: {len(job.entries)} lines of {split_file.name}\n\n"
     table = title + comparison_table(result.rows, published=result.published, columns=result.columns)
+    table += result.markdown
     files = {
         **result.files,
         "metrics.md": _bytes_writer(table.encode()),
@@ -511,18 +581,57 @@ def evaluate(
 # --------------------------------------------------------------------------------------------------
 
 
+def data_override_argv(argv: Sequence[str]) -> list[str]:
+    """``eval.py``'s command line with ``data.KEY=V`` turned into ``++data_overrides.KEY=V`` when no
+    ``data=<group>`` is chosen (the checkpoint's data config is then changed by them); else unchanged."""
+    args = list(argv[1:])
+    keys = [a.split("=", 1)[0].lstrip("+~") for a in args]
+    if "data" in keys:
+        return list(argv)
+    out = [
+        f"++data_overrides.{a.lstrip('+').split('.', 1)[1]}" if k.startswith("data.") else a
+        for a, k in zip(args, keys, strict=True)
+    ]
+    return [argv[0], *out]
+
+
+def _plain(node: Any) -> Any:
+    """A config node as plain containers (resolved)."""
+    if isinstance(node, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(node, resolve=True)
+    return node
+
+
 def run_from_config(cfg: DictConfig | Mapping[str, Any], output_dir: str | Path) -> dict[str, Any]:
     """``eval.py``'s job on its composed config (:class:`~undemon.config.EvalRunConfig`): ``ckpt_path``,
     ``data``, ``eval`` and optionally ``split`` (a split file overriding the data's test split).
 
-    The data mode follows the protocol: the synthetic world has all three datasets, so ``data=synthetic``
-    switches to the protocol's mode; real data must already be in that mode (``data=kitti_stereo`` for
-    ``eval=kitti_stereo``). The split comes from the config alone; the synthetic world is generated only
-    when it is missing (it is the data to evaluate).
+    Without ``data`` (``null``, the default), the data the checkpoint was trained on is evaluated: its data
+    config is in the checkpoint's ``hyper_parameters['data']`` (a checkpoint written before that was
+    stored is a ConfigError naming ``data``). The data mode follows the protocol: the synthetic world has
+    all three datasets, so synthetic data switches to the protocol's mode; real data must already be in
+    that mode (``data=kitti_stereo`` for ``eval=kitti_stereo``). The split comes from the config alone;
+    the synthetic world is generated only when it is missing (it is the data to evaluate).
     """
     settings: EvalConfig = to_dataclass(cfg["eval"], EvalConfig, "eval")
     settings.validate()
-    data: DataConfig = to_dataclass(cfg["data"], DataConfig, "data")
+    checkpoint = Path(cfg["ckpt_path"])
+    data_node = cfg.get("data")
+    changes = _plain(cfg.get("data_overrides") or {})
+    # Checked before the checkpoint is read: a mistyped data key fails at once.
+    to_dataclass(data_node if data_node is not None else changes, DataConfig, "data")
+    dispnet, posenet, hparams = build_nets(checkpoint, need_posenet=settings.protocol == "odometry")
+    data_source = "config"
+    if data_node is None:
+        stored, data_source = hparams.get("data"), "checkpoint"
+        if stored is None:
+            raise ConfigError(
+                "data",
+                f"{checkpoint} does not record the data it was trained on (written before checkpoints "
+                "stored it): name the data, e.g. data=synthetic or data=kitti_eigen data.root=DIR",
+            )
+        data_node = OmegaConf.merge(_plain(stored), changes)
+    data: DataConfig = to_dataclass(data_node, DataConfig, "data")
     mode = PROTOCOL_MODES[settings.protocol]
     if data.synthetic is not None:
         data.mode = mode
@@ -531,14 +640,17 @@ def run_from_config(cfg: DictConfig | Mapping[str, Any], output_dir: str | Path)
         raise ConfigError(
             "data.mode", f"eval.protocol={settings.protocol} reads {mode} data, but data.mode={data.mode}"
         )
-    checkpoint = Path(cfg["ckpt_path"])
-    dispnet, posenet, hparams = build_nets(checkpoint, need_posenet=settings.protocol == "odometry")
     data.height, data.width = int(hparams["height"]), int(hparams["width"])
     split = cfg.get("split") or split_path(data, "test")
     if split is None:
         raise ConfigError("split", f"{mode} data has no default test split: set split=<split file>")
     prepare_synthetic_world(data)
-    info = {"checkpoint": str(checkpoint.resolve()), "data": asdict(data), "hyper_parameters": hparams}
+    info = {
+        "checkpoint": str(checkpoint.resolve()),
+        "data": asdict(data),
+        "data_from": data_source,
+        "hyper_parameters": hparams,
+    }
     return evaluate(
         dispnet,
         dataset_root(data),

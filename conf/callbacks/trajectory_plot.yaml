@@ -1,0 +1,8 @@
+# @package callbacks
+# Odometry runs (data.mode=odometry): after every validation, the chained trajectory of the validation
+# frames against the ground truth, top-down, as the TensorBoard image <tag_prefix>/<sequence>. Does
+# nothing on depth data, without a PoseNet or without a TensorBoard logger.
+trajectory_plot:
+  _target_: undemon.callbacks.TrajectoryPlot
+  tag_prefix: val_trajectory
+  size: 480
