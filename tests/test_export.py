@@ -51,12 +51,44 @@ def test_onnx_matches_pytorch_for_batch_1_and_2(
     )
 
     session = ort.InferenceSession(str(target), providers=["CPUExecutionProvider"])
-    for batch in (1, 2):
-        images = torch.rand(batch, 3, HEIGHT, WIDTH)
+    # Dynamic height and width: the export size and two others (another aspect ratio, smaller than it).
+    for batch, height, width in ((1, HEIGHT, WIDTH), (2, HEIGHT + 64, WIDTH + 96), (1, 32, 64)):
+        images = torch.rand(batch, 3, height, width)
         (disp,) = session.run(None, {"image": images.numpy()})
-        assert disp.shape == (batch, 1, HEIGHT, WIDTH)
+        assert disp.shape == (batch, 1, height, width)
         np.testing.assert_allclose(disp, finest_left(net, images), atol=1e-4, rtol=0)
     assert sorted(p.name for p in target.parent.iterdir()) == ["last.ckpt", "last_dispnet.onnx"]
+
+
+def test_onnx_is_verified_at_two_sizes() -> None:
+    assert export_cli.verification_sizes(64, 128, dynamic=True) == [(1, 64, 128), (2, 96, 192)]
+    assert export_cli.verification_sizes(64, 128, dynamic=False) == [(1, 64, 128), (2, 64, 128)]
+
+
+@pytest.mark.slow
+def test_undemon_export_command_line(checkpoint: tuple[Path, DispNet], tmp_path: Path) -> None:
+    """``undemon-export ckpt_path=CKPT format=onnx`` as a user types it (the console script)."""
+    import shutil
+    import subprocess
+    import sys
+
+    ort = pytest.importorskip("onnxruntime")
+    path, net = checkpoint
+    out = tmp_path / "dispnet.onnx"
+    script = shutil.which("undemon-export")
+    cmd = [script] if script else [sys.executable, "-m", "undemon.cli.export"]
+    done = subprocess.run(
+        [*cmd, f"ckpt_path={path}", "format=onnx", f"output={out}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert f"wrote {out} (onnx, input B,3,{HEIGHT},{WIDTH}): max abs diff vs PyTorch" in done.stdout
+    session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    images = torch.rand(1, 3, 96, 224)
+    (disp,) = session.run(None, {"image": images.numpy()})
+    np.testing.assert_allclose(disp, finest_left(net, images), atol=1e-4, rtol=0)
 
 
 @pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")

@@ -10,7 +10,7 @@ import torch
 from PIL import Image
 
 from undemon.viz import (
-    _ANCHORS,
+    _LUTS,
     CMAPS,
     colorize,
     error_map,
@@ -22,16 +22,18 @@ from undemon.viz import (
 
 
 @pytest.mark.parametrize("cmap", CMAPS)
-def test_colorize_ends_and_midpoint_follow_the_anchor_table(cmap: str) -> None:
-    anchors = torch.tensor(_ANCHORS[cmap])
-    k = len(anchors) - 1
-    # vmin, vmax, and half-way between the first two anchors.
-    x = torch.tensor([[0.0, 1.0, 0.5 / k]])
+def test_colorize_ends_and_entries_follow_the_table(cmap: str) -> None:
+    table = torch.tensor(_LUTS[cmap])
+    assert table.shape == (256, 3)
+    # vmin, vmax, inside entry 0, the start of entry 1, just below the top entry.
+    x = torch.tensor([[0.0, 1.0, 0.5 / 256, 1 / 256, 255.5 / 256]])
     rgb = colorize(x, vmin=0.0, vmax=1.0, cmap=cmap)
-    assert rgb.shape == (3, 1, 3)
-    torch.testing.assert_close(rgb[:, 0, 0], anchors[0])
-    torch.testing.assert_close(rgb[:, 0, 1], anchors[-1])
-    torch.testing.assert_close(rgb[:, 0, 2], (anchors[0] + anchors[1]) / 2)
+    assert rgb.shape == (3, 1, 5)
+    torch.testing.assert_close(rgb[:, 0, 0], table[0])
+    torch.testing.assert_close(rgb[:, 0, 1], table[-1])
+    torch.testing.assert_close(rgb[:, 0, 2], table[0])  # no interpolation between entries
+    torch.testing.assert_close(rgb[:, 0, 3], table[1])
+    torch.testing.assert_close(rgb[:, 0, 4], table[-1])
 
 
 def test_magma_gets_brighter_with_the_value() -> None:
@@ -50,7 +52,7 @@ def test_colorize_default_range_is_min_to_95th_percentile_per_sample() -> None:
     torch.testing.assert_close(rgb[0], rgb[1])
     # Nearest rank: the 96th smallest of the 101 values is 95.
     assert per_sample_percentile(base, 95.0).tolist() == [95.0]
-    top = torch.tensor(_ANCHORS["magma"][-1])
+    top = torch.tensor(_LUTS["magma"][-1])
     # Values below the 95th percentile are not crushed to black by the outlier, values above clip.
     torch.testing.assert_close(rgb[0, :, 0, 95], top)
     torch.testing.assert_close(rgb[0, :, 0, -1], top)
@@ -60,9 +62,9 @@ def test_colorize_default_range_is_min_to_95th_percentile_per_sample() -> None:
 def test_colorize_per_sample_tensor_bounds_and_constant_image() -> None:
     x = torch.full((2, 1, 2, 2), 3.0)
     rgb = colorize(x, vmin=torch.tensor([0.0, 3.0]), vmax=torch.tensor([3.0, 3.0]))
-    torch.testing.assert_close(rgb[0], torch.tensor(_ANCHORS["magma"][-1])[:, None, None].expand(3, 2, 2))
+    torch.testing.assert_close(rgb[0], torch.tensor(_LUTS["magma"][-1])[:, None, None].expand(3, 2, 2))
     # A zero range does not divide by zero: the image maps to the first colour.
-    torch.testing.assert_close(rgb[1], torch.tensor(_ANCHORS["magma"][0])[:, None, None].expand(3, 2, 2))
+    torch.testing.assert_close(rgb[1], torch.tensor(_LUTS["magma"][0])[:, None, None].expand(3, 2, 2))
     assert torch.isfinite(colorize(torch.zeros(4, 4))).all()
 
 
@@ -122,3 +124,16 @@ def test_save_png_round_trips_and_leaves_no_temp_file(tmp_path: Path) -> None:
     # uint8 input is written as is.
     save_png(path, torch.full((3, 2, 2), 7, dtype=torch.uint8))
     assert np.asarray(Image.open(path)).max() == 7
+
+
+@pytest.mark.parametrize("cmap", CMAPS)
+def test_colour_maps_are_matplotlibs_exact_tables(cmap: str) -> None:
+    """colorize gives matplotlib's colours for the same normalised values (its 256-entry table, looked up
+    without interpolation), including both ends and entry boundaries."""
+    matplotlib = pytest.importorskip("matplotlib")
+    values = torch.cat(
+        [torch.rand(4000, generator=torch.Generator().manual_seed(0)), torch.arange(257) / 256]
+    )
+    ours = colorize(values.reshape(1, 1, 1, -1), vmin=0.0, vmax=1.0, cmap=cmap)[0, :, 0].T.numpy()
+    reference = matplotlib.colormaps[cmap](values.numpy())[:, :3]
+    np.testing.assert_allclose(ours, reference, atol=1e-7, rtol=0)

@@ -296,3 +296,18 @@ def inverse_warp(
         src, grid.reshape(b, h, w, 2), mode="bilinear", padding_mode="zeros", align_corners=True
     )
     return warped, valid.reshape(b, 1, h, w)
+
+
+def backproject(depth: Tensor, K: Tensor) -> Tensor:
+    """Camera-frame points ``z·K⁻¹·[u, v, 1]`` of every pixel (x right, y down, z forward, metres).
+
+    Args:
+        depth: ``B,1,H,W`` metric depth.
+        K: ``B,3,3`` intrinsics at ``H,W``.
+
+    Returns:
+        ``B,3,H,W`` points; a pixel of depth 0 gives the origin.
+    """
+    b, _, h, w = depth.shape
+    rays = torch.linalg.inv(K.to(depth.dtype)) @ _pixel_grid(h, w, depth)  # B,3,H·W
+    return (rays * depth.reshape(b, 1, h * w)).reshape(b, 3, h, w)

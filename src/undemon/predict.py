@@ -22,7 +22,11 @@ Outputs (per frame, at the input's own size)
 * ``<stem>_depth.png``: metric depth as 16-bit PNG in the KITTI convention (metres·256, clipped to
   ``[1, 65535]`` for valid pixels, 0 = invalid);
 * with ``save_npy``: ``<stem>_disp.npy`` (float32 ``H,W``, fraction of the width) and ``<stem>_depth.npy``
-  (float32 ``H,W``, metres).
+  (float32 ``H,W``, metres);
+* with ``save_ply``: ``<stem>.ply``, a coloured metric point cloud (binary little-endian PLY, float32
+  ``x y z`` in metres in the camera frame: x right, y down, z forward; uchar ``red green blue`` from the
+  input image) of every pixel with a depth in ``(0, ply_max_depth]``, back-projected with the
+  intrinsics at the input size (:func:`intrinsics_fn`).
 
 Metric depth
 ------------
@@ -42,7 +46,7 @@ from __future__ import annotations
 
 import importlib.util
 import logging
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -55,7 +59,10 @@ from rich.progress import Progress
 from torch import nn
 
 from undemon.checkpoint import build_dispnet
+from undemon.data.datamodule import intrinsics_from_camera_info
+from undemon.data.datasets import scale_intrinsics
 from undemon.errors import ConfigError, DataError
+from undemon.geometry import backproject
 from undemon.inference import disparity_to_depth, predict_disparity, resolve_device
 from undemon.io import atomic_open
 from undemon.kitti.calib import load_cam_to_cam_calib
@@ -191,9 +198,68 @@ def focal_fraction(train_fx: float, focal: float | None, calib: str | Path | Non
     return lambda width: train_fx
 
 
+def intrinsics_fn(
+    camera: Mapping[str, float], focal: float | None, calib: str | Path | None
+) -> Callable[[int, int], torch.Tensor]:
+    """A function ``(H, W) -> 3x3`` intrinsics at the input size for the point clouds, with the focal
+    length of :func:`focal_fraction`'s precedence: ``focal`` (square pixels, principal point at the image
+    centre), ``calib`` (its ``P_rect_02`` rescaled from ``S_rect_02`` with the pixel-centre rule), or the
+    training camera (``camera``: the checkpoint's normalised intrinsics)."""
+    if focal is not None and calib is not None:
+        raise ConfigError("focal", "give either focal or calib, not both")
+    if focal is not None:
+        return lambda h, w: torch.tensor(
+            [[focal, 0.0, (w - 1) / 2], [0.0, focal, (h - 1) / 2], [0.0, 0.0, 1.0]], dtype=torch.float64
+        )
+    if calib is not None:
+        cam = load_cam_to_cam_calib(calib)
+
+        def from_calib(h: int, w: int) -> torch.Tensor:
+            native = cam.image_size or (h, w)
+            return torch.from_numpy(scale_intrinsics(cam.K, native, (h, w)).astype(np.float64))
+
+        return from_calib
+    return lambda h, w: intrinsics_from_camera_info(camera, h, w).double()
+
+
 # --------------------------------------------------------------------------------------------------
 # Outputs
 # --------------------------------------------------------------------------------------------------
+
+
+def point_cloud(
+    depth: np.ndarray, image: Image.Image, K: torch.Tensor, max_depth: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(xyz [N,3] float32 metres, rgb [N,3] uint8)`` of the pixels with ``0 < depth <= max_depth``
+    (``depth``: ``H,W`` metres at the image's size; ``K``: ``3,3`` intrinsics there), in row-major order."""
+    points = backproject(torch.from_numpy(depth)[None, None].double(), K[None])[0]  # 3,H,W
+    valid = (depth > 0) & (depth <= max_depth)
+    xyz = points.permute(1, 2, 0).numpy()[valid].astype(np.float32)
+    rgb = np.asarray(image.convert("RGB"), dtype=np.uint8)[valid]
+    return xyz, rgb
+
+
+def write_ply(path: str | Path, xyz: np.ndarray, rgb: np.ndarray) -> None:
+    """Binary little-endian PLY of ``xyz [N,3]`` (float32 ``x y z``) with ``rgb [N,3]`` (uchar colours),
+    written atomically."""
+    if xyz.shape != rgb.shape or xyz.ndim != 2 or xyz.shape[1] != 3:
+        raise ValueError(f"expected two [N, 3] arrays, got {xyz.shape} and {rgb.shape}")
+    vertex = np.empty(
+        len(xyz), dtype=[(k, "<f4") for k in ("x", "y", "z")] + [(k, "u1") for k in ("red", "green", "blue")]
+    )
+    for i, k in enumerate(("x", "y", "z")):
+        vertex[k] = xyz[:, i]
+    for i, k in enumerate(("red", "green", "blue")):
+        vertex[k] = rgb[:, i]
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment undemon predict.py: metres, camera frame "
+        f"(x right, y down, z forward)\nelement vertex {len(xyz)}\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+    )
+    with atomic_open(path) as handle:
+        handle.write(header.encode("ascii"))
+        handle.write(vertex.tobytes())
 
 
 def write_outputs(output: Path, stem: str, disp: np.ndarray, depth: np.ndarray, save_npy: bool) -> None:
@@ -250,6 +316,8 @@ def run(
     baseline: float | None = None,
     device: Device = "auto",
     progress: bool = True,
+    save_ply: bool = False,
+    ply_max_depth: float = 80.0,
 ) -> PredictResult:
     """Predict every frame of ``input`` with the checkpoint's DispNet and write the outputs to ``output``.
 
@@ -266,6 +334,8 @@ def run(
         raise ConfigError("batch_size", f"must be at least 1, got {batch_size}")
     if baseline is not None and baseline <= 0:
         raise ConfigError("baseline", f"must be positive (metres), got {baseline}")
+    if ply_max_depth <= 0:
+        raise ConfigError("ply_max_depth", f"must be positive (metres), got {ply_max_depth}")
     torch_device = resolve_device(device)
     files = list_inputs(input)
     net, hparams = build_dispnet(ckpt_path)
@@ -273,6 +343,7 @@ def run(
     size = (int(hparams["height"]), int(hparams["width"]))
     camera = hparams["camera"]
     to_fraction = focal_fraction(float(camera["fx"]), focal, calib)
+    to_intrinsics = intrinsics_fn(camera, focal, calib)
     stereo_baseline = float(camera["baseline"]) if baseline is None else baseline
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
@@ -292,6 +363,11 @@ def run(
                     torch.from_numpy(disp), to_fraction(frame.image.width), stereo_baseline, width=1
                 ).numpy()
                 write_outputs(output, frame.name, disp, depth, save_npy)
+                if save_ply:
+                    K = to_intrinsics(frame.image.height, frame.image.width)
+                    write_ply(
+                        output / f"{frame.name}.ply", *point_cloud(depth, frame.image, K, ply_max_depth)
+                    )
                 result.written.append(frame.name)
                 bar.advance(task)
             pending.clear()

@@ -9,11 +9,13 @@ mistyped key or a non-integer size is an error naming the key)::
 The exported model maps ``B,3,H,W`` images (float in [0, 1], ``H x W`` the export size, by default the
 training size) to the finest left disparity ``B,1,H,W`` as a fraction of the width; with
 ``all_scales=true`` it returns the four scales ``B,1,H/2^s,W/2^s``, finest first. The batch size is free
-(a dynamic axis in ONNX; TorchScript traces batch-independent ops). Before the file is moved into place,
-the export is run on random inputs of batch 1 and 2 and compared with PyTorch; the maximum absolute
-difference is printed, and an export that differs by more than ``1e-4`` is refused. ONNX verification
-uses onnxruntime (``pip install onnxruntime``); without it the ONNX file is written unverified, with a
-warning.
+(a dynamic axis in ONNX; TorchScript traces batch-independent ops). The ONNX model also takes any height
+and width that are multiples of 32 (dynamic axes ``height``, ``width``); the TorchScript one is traced at
+the export size. Before the file is moved into place, the export is run on random inputs of batch 1 at
+the export size and (ONNX) of batch 2 at a second size (``H+32 x W+64``), and compared with PyTorch; the
+maximum absolute difference is printed, and an export that differs by more than ``1e-4`` is refused.
+ONNX verification uses onnxruntime (``pip install onnxruntime``); without it the ONNX file is written
+unverified, with a warning.
 """
 
 from __future__ import annotations
@@ -85,15 +87,24 @@ def _max_abs_diff(reference: Sequence[Tensor], exported: Sequence[Any]) -> float
     return worst
 
 
-def _verification_inputs(height: int, width: int) -> list[Tensor]:
-    """Random images of batch 1 and 2 (batch 2 checks that the batch axis really is free)."""
+def verification_sizes(height: int, width: int, dynamic: bool) -> list[tuple[int, int, int]]:
+    """``(batch, H, W)`` of the check inputs: batch 1 at the export size, batch 2 at the same size or, for a
+    model with dynamic height and width, at ``H+32 x W+64`` (another size, another aspect ratio)."""
+    second = (height + 32, width + 64) if dynamic else (height, width)
+    return [(1, height, width), (2, *second)]
+
+
+def _verification_inputs(height: int, width: int, dynamic: bool = False) -> list[Tensor]:
+    """Random images of :func:`verification_sizes` (batch 2 checks that the batch axis really is free)."""
     generator = torch.Generator().manual_seed(0)
-    return [torch.rand(batch, 3, height, width, generator=generator) for batch in (1, 2)]
+    return [
+        torch.rand(b, 3, h, w, generator=generator) for b, h, w in verification_sizes(height, width, dynamic)
+    ]
 
 
 def export_onnx(module: DisparityExport, path: Path, height: int, width: int, opset: int) -> float | None:
-    """Write ``module`` as ONNX with a dynamic batch axis; return the max abs diff vs PyTorch (``None``
-    without onnxruntime)."""
+    """Write ``module`` as ONNX with dynamic batch, height and width axes; return the max abs diff vs
+    PyTorch over :func:`verification_sizes` (``None`` without onnxruntime)."""
     names = [f"disp{s}" for s in range(1, 5)] if module.all_scales else ["disp"]
     # The TorchScript-based exporter (dynamo=False) handles this plain conv net directly; the dynamo
     # exporter would additionally need onnxscript, which the project does not depend on. Its deprecation
@@ -106,7 +117,10 @@ def export_onnx(module: DisparityExport, path: Path, height: int, width: int, op
             str(path),
             input_names=["image"],
             output_names=names,
-            dynamic_axes={name: {0: "batch"} for name in ("image", *names)},
+            dynamic_axes={
+                "image": {0: "batch", 2: "height", 3: "width"},
+                **{name: {0: "batch", 2: f"{name}_height", 3: f"{name}_width"} for name in names},
+            },
             opset_version=opset,
             dynamo=False,
         )
@@ -117,7 +131,7 @@ def export_onnx(module: DisparityExport, path: Path, height: int, width: int, op
 
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     worst = 0.0
-    for images in _verification_inputs(height, width):
+    for images in _verification_inputs(height, width, dynamic=True):
         with torch.inference_mode():
             reference = _as_tuple(module(images))
         worst = max(worst, _max_abs_diff(reference, session.run(None, {"image": images.numpy()})))
