@@ -388,3 +388,101 @@ def test_real_smoke_checkpoints_load_safely_and_predict(
     else:
         with pytest.raises(DataError, match="no 'posenet"):
             build_posenet(path)
+
+
+# --------------------------------------------------------------------------------------------------
+# Point clouds (save_ply)
+# --------------------------------------------------------------------------------------------------
+
+
+def read_ply(path: Path) -> tuple[list[str], np.ndarray]:
+    """Header lines and vertices of a binary little-endian PLY written by predict.py."""
+    data = path.read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode("ascii").splitlines()
+    count = int(next(line.split()[2] for line in header if line.startswith("element vertex")))
+    dtype = [(k, "<f4") for k in ("x", "y", "z")] + [(k, "u1") for k in ("red", "green", "blue")]
+    vertices = np.frombuffer(data[end:], dtype=dtype)
+    assert len(vertices) == count
+    return header, vertices
+
+
+def test_point_cloud_is_the_metric_depth_back_projected(ckpt_d: tuple[Path, DispNet], tmp_path: Path) -> None:
+    """Every valid pixel once, with the input's colour, at z = the depth PNG's depth and x, y from the
+    training intrinsics at the input size; sky/far pixels beyond ply_max_depth are left out."""
+    from undemon.kitti.files import read_uint16_png
+
+    height, width = 96, 320
+    write_image(tmp_path / "img.png", height, width, seed=3)
+    out = tmp_path / "out"
+    run(ckpt_d[0], tmp_path / "img.png", out, save_ply=True, save_npy=True, progress=False, ply_max_depth=1e6)
+    header, vertices = read_ply(out / "img.ply")
+    assert header[:2] == ["ply", "format binary_little_endian 1.0"]
+    depth = np.load(out / "img_depth.npy")
+    valid = depth > 0
+    assert len(vertices) == valid.sum() > 0
+    np.testing.assert_allclose(vertices["z"], depth[valid], rtol=1e-6)
+    np.testing.assert_allclose(read_uint16_png(out / "img_depth.png")[valid], depth[valid], atol=1 / 256)
+    v, u = np.nonzero(valid)
+    fx, fy = CAMERA["fx"] * width, CAMERA["fy"] * height
+    cx, cy = CAMERA["cx"] * width - 0.5, CAMERA["cy"] * height - 0.5
+    np.testing.assert_allclose(vertices["x"], (u - cx) * depth[valid] / fx, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(vertices["y"], (v - cy) * depth[valid] / fy, rtol=1e-4, atol=1e-4)
+    rgb = np.asarray(Image.open(tmp_path / "img.png").convert("RGB"))[valid]
+    assert (np.stack([vertices[c] for c in ("red", "green", "blue")], axis=1) == rgb).all()
+    # A depth cap leaves the farther points out; no temp file is left behind.
+    run(
+        ckpt_d[0], tmp_path / "img.png", tmp_path / "capped", save_ply=True, progress=False, ply_max_depth=5.0
+    )
+    _, capped = read_ply(tmp_path / "capped" / "img.ply")
+    assert len(capped) == ((depth > 0) & (depth <= 5.0)).sum() < len(vertices)
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_point_cloud_with_a_given_focal_uses_square_pixels(
+    ckpt_d: tuple[Path, DispNet], tmp_path: Path
+) -> None:
+    write_image(tmp_path / "img.png", 64, 128, seed=4)
+    run(
+        ckpt_d[0],
+        tmp_path / "img.png",
+        tmp_path / "o",
+        save_ply=True,
+        save_npy=True,
+        focal=100.0,
+        progress=False,
+    )
+    _, vertices = read_ply(tmp_path / "o" / "img.ply")
+    depth = np.load(tmp_path / "o" / "img_depth.npy")
+    v, u = np.nonzero((depth > 0) & (depth <= 80.0))
+    np.testing.assert_allclose(vertices["x"], (u - 63.5) * vertices["z"] / 100.0, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(vertices["y"], (v - 31.5) * vertices["z"] / 100.0, rtol=1e-4, atol=1e-4)
+    with pytest.raises(ConfigError, match="ply_max_depth"):
+        run(ckpt_d[0], tmp_path / "img.png", tmp_path / "x", save_ply=True, ply_max_depth=0.0, progress=False)
+
+
+@pytest.mark.slow
+def test_predict_py_writes_point_clouds(
+    ckpt_d: tuple[Path, DispNet], image_folder: Path, tmp_path: Path, repo_root: Path
+) -> None:
+    """``python predict.py ckpt_path=C input=DIR output=OUT save_ply=true`` (the corrupt file is reported)."""
+    out = tmp_path / "out"
+    done = subprocess.run(
+        [
+            sys.executable,
+            str(repo_root / "predict.py"),
+            f"ckpt_path={ckpt_d[0]}",
+            f"input={image_folder}",
+            f"output={out}",
+            "save_ply=true",
+            "progress=false",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 1, done.stderr  # bad.png
+    for name in SIZES:
+        header, vertices = read_ply(out / f"{name}.ply")
+        assert len(vertices) > 0 and "property uchar red" in header
+    assert not (out / "bad.ply").exists()
