@@ -738,7 +738,7 @@ class TrajectoryPlot(pl.Callback):
             gt, pred = chain_steps(torch.stack(gt_steps)), chain_steps(torch.stack(pred_steps))
             title = f"sequence {sequence}, step {trainer.global_step}: ground truth vs chained prediction"
             image = trajectory_image(gt[:, :3, 3], pred[:, :3, 3], title=title, size=self.size)
-            array = torch.from_numpy(np.asarray(image)).permute(2, 0, 1)
+            array = torch.from_numpy(np.array(image)).permute(2, 0, 1)
             writer.add_image(f"{self.tag_prefix}/{sequence}", array, global_step=trainer.global_step)
 
     @staticmethod
