@@ -12,6 +12,10 @@ first frame, ``inv(P_first)·P_j``, for the ground truth and the prediction alik
 
 Mean and (population) std over snippets are reported.
 
+Whole sequences (:func:`sequence_metrics`): ATE / RPE of the chained trajectory after Umeyama alignment
+(Sim(3) and SE(3)) through evo, and the KITTI odometry devkit's t_rel / r_rel over 100-800 m segments
+(:func:`segment_errors`).
+
 Poses here are 4x4 "pose" matrices (camera-j coordinates -> reference coordinates), the KITTI
 ``poses/XX.txt`` convention. The networks predict ``T_{target→source}`` point transforms (design.md), i.e.
 inverse poses; :func:`window_snippet` and :func:`steps_from_windows` convert.
