@@ -162,8 +162,12 @@ def test_multirun_gives_every_job_its_own_run_dir(tiny_dataset: Path, tmp_path: 
         ["-m", *smoke_overrides(tiny_dataset, steps=2), "model=d,d_dis", f"hydra.sweep.dir={sweep}"], tmp_path
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    for job, model in (("0", "d"), ("1", "d_dis")):
-        check_outputs(sweep / job, model)
+    # Each job's directory is named by its overrides (a path's "/" made "_", so it stays one directory).
+    jobs = sorted(p for p in sweep.iterdir() if (p / "metrics.json").is_file())
+    assert len(jobs) == 2
+    for job, model in zip(jobs, ("d", "d_dis"), strict=True):
+        assert f"model={model}," in job.name and "trainer.max_steps=2" in job.name, job.name
+        check_outputs(job, model)
 
 
 def test_training_on_odometry_data_validates_and_tests_the_poses(

@@ -168,13 +168,18 @@ def test_fast_dev_run_debug_config(tiny_dataset: Path, tmp_path: Path) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("option", ["default", "limit", "overfit", "profiler"])
 def test_debug_configs(tiny_dataset: Path, tmp_path: Path, option: str) -> None:
-    extra = (
-        ["trainer.max_steps=4", "trainer.val_check_interval=2"] if option in ("overfit", "profiler") else []
-    )
-    cfg = compose_train(tmp_path, *smoke(tiny_dataset), f"debug={option}", *extra)
-    assert cfg.task_name == "debug"
+    # The group's own settings (the command line below shortens the runs).
+    group = compose_train(tmp_path, f"debug={option}")
+    assert group.task_name == "debug" and group.tags == ["debug"] and group.data.num_workers == 0
+    expected = {"default": 10, "limit": 6, "overfit": 60, "profiler": 20}[option]
+    assert group.trainer.max_steps == expected
+    shorter = [] if option == "limit" else ["trainer.max_steps=4", "trainer.val_check_interval=2"]
+    base = [o for o in smoke(tiny_dataset) if not o.startswith(("trainer.max_steps", "trainer.val_check"))]
+    cfg = compose_train(tmp_path, *base, f"debug={option}", *shorter)
     result = run(cfg)
-    assert result["test"] and result["steps"] == {"default": 10, "limit": 6}.get(option, 4)
+    assert result["test"] and result["steps"] == (6 if option == "limit" else 4)
+    if option == "limit":
+        assert (cfg.trainer.limit_train_batches, cfg.trainer.limit_val_batches) == (3, 2)
     if option == "profiler":
         profile = (tmp_path / "run" / "fit-profile.txt").read_text()
         assert "training_step" in profile

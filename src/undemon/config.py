@@ -616,22 +616,32 @@ def config_groups_help(*groups: str) -> str:
 
 
 #: Longest sweep-job directory name built from the overrides (file systems allow 255 bytes).
-_MAX_JOB_DIR = 200
+_MAX_JOB_DIR = 240
 
 
 def job_dir_name(override_dirname: str, num: Any) -> str:
     """A sweep job's sub-directory: its overrides, e.g. ``model=d,seed=1`` (``hydra.job.override_dirname``;
-    ``${undemon_job_dir:${hydra.job.override_dirname},${hydra.job.num}}``). A ``/`` in a value (a path)
-    becomes ``_`` so that the job stays one directory; a name too long for the file system is cut and
-    given a hash of the whole; a job without overrides is named by its number."""
+    ``${undemon_job_dir:${hydra.job.override_dirname},${hydra.job.num}}``). A path value becomes its last
+    component and a short hash of the whole (``data.root=tiny~3f2a1c``), so the job stays one readable
+    directory; a name still too long for the file system is cut and given a hash of the whole; a job
+    without overrides is named by its number."""
     import hashlib
 
-    name = str(override_dirname).replace("/", "_").replace("\\", "_")
+    def digest(text: str, n: int) -> str:
+        return hashlib.sha1(text.encode()).hexdigest()[:n]
+
+    items = []
+    for item in str(override_dirname).split(","):
+        key, eq, value = item.rpartition("=") if "=" in item else ("", "", item)
+        if "/" in value or "\\" in value:
+            tail = value.rstrip("/\\").replace("\\", "/").rsplit("/", 1)[-1] or "root"
+            value = f"{tail}~{digest(value, 6)}"
+        items.append(f"{key}{eq}{value}")
+    name = ",".join(items).replace("/", "_").replace("\\", "_")
     if not name:
         return str(num)
     if len(name.encode()) > _MAX_JOB_DIR:
-        digest = hashlib.sha1(name.encode()).hexdigest()[:10]
-        name = name.encode()[: _MAX_JOB_DIR - 11].decode(errors="ignore") + "-" + digest
+        name = name.encode()[: _MAX_JOB_DIR - 11].decode(errors="ignore") + "-" + digest(name, 10)
     return name
 
 

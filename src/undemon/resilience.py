@@ -36,7 +36,7 @@ import torch.distributed as dist
 from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
 from lightning.fabric.utilities.types import _PATH
 from lightning.pytorch.callbacks import Callback
-from torch.utils.data import DataLoader, Dataset, DistributedSampler
+from torch.utils.data import DataLoader, Dataset, DistributedSampler, SequentialSampler
 
 from undemon.io import atomic_open, remove_stale_temps
 
@@ -253,6 +253,10 @@ class ResumableDataLoader(DataLoader):
         generator: torch.Generator | None = None,
         **kwargs: Any,
     ) -> None:
+        if isinstance(sampler, SequentialSampler):
+            # Lightning's overfit_batches (conf/debug/overfit.yaml) rebuilds the loader with a
+            # SequentialSampler: the same in-order, unshuffled samples, as a resumable sampler.
+            sampler = ResumableSampler(dataset, shuffle=False)  # type: ignore[arg-type]
         if not isinstance(sampler, ResumableSampler):
             raise TypeError(f"{type(self).__name__} needs a ResumableSampler, got {type(sampler).__name__}")
         if generator is None:

@@ -195,6 +195,11 @@ def _instantiate_group(cfg: DictConfig, group: str) -> list[Any]:
             raise ConfigError(
                 key, f"{target} needs the optional package {package[0]}: pip install 'undemon[{package[1]}]'"
             )
+        if target.startswith("lightning.pytorch.loggers.mlflow") and str(node.get("tracking_uri")).startswith(
+            "file:"
+        ):
+            # MLflow >= 3 refuses its file store unless asked for (conf/logger/mlflow.yaml: local files).
+            os.environ.setdefault("MLFLOW_ALLOW_FILE_STORE", "true")
         try:
             out.append(hydra.utils.instantiate(node))
         except InstantiationException as err:
