@@ -16,7 +16,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from undemon.config import EvalConfig
-from undemon.data.datasets import source_offsets, target_position
+from undemon.kitti.frames import source_offsets, target_position
 from undemon.errors import ConfigError, DataError
 from undemon.eval.published import published_rows
 from undemon.eval.runner import evaluate, run_from_config

@@ -18,11 +18,11 @@ from undemon.data.datasets import (
     collate,
     mirror_intrinsics,
     scale_intrinsics,
-    source_offsets,
 )
 from undemon.errors import DataError
 from undemon.kitti.calib import load_odometry_calib, load_raw_calib, read_calib_file
 from undemon.kitti.files import load_image, load_velodyne, read_poses, read_uint16_png, resolve_image
+from undemon.kitti.frames import source_offsets
 from undemon.kitti.splits import SHIPPED_SPLITS_DIR, parse_split_file
 
 # Real 2011_09_26 rectified projections (KITTI raw calib_cam_to_cam.txt).
@@ -455,14 +455,47 @@ def test_raw_dataset_dense_gt(tmp_path: Path) -> None:
     assert "gt_depth" not in raw_dataset(tmp_path, split, with_gt=True, gt_source="none")[0]
 
 
-def test_raw_dataset_missing_neighbour_names_split_line(tmp_path: Path) -> None:
-    split = write_raw_tree(tmp_path, lines=[f"{DRIVE} 2 l", f"{DRIVE} 0 l"])
+def test_raw_dataset_drive_ends_fill_the_missing_neighbour(tmp_path: Path, caplog) -> None:
+    # Frames 0..4 on disk: frame 0 has no t-1, frame 4 no t+1 (the drive's ends), frame 2 has both.
+    split = write_raw_tree(tmp_path, lines=[f"{DRIVE} 2 l", f"{DRIVE} 0 l", f"{DRIVE} 4 r"])
+    with caplog.at_level("INFO", logger="undemon.data.datasets"):
+        dataset = raw_dataset(tmp_path, split)
+    assert dataset.boundary_samples == 2
+    assert [r.getMessage() for r in caplog.records if "drive's first or last frame" in r.getMessage()] == [
+        f"KittiRawDataset ({split}): 2 of 3 samples sit at a drive's first or last frame; their missing"
+        " neighbours are filled with the target frame and add no temporal loss term (num_frames=3)"
+    ]
+    dataset.check_files()
+    image_dir = tmp_path / DRIVE
+    first = dataset[1]
+    assert first["source_valid"].tolist() == [False, True]
+    torch.testing.assert_close(first["sources"][0], first["left"])  # filled with the target
+    torch.testing.assert_close(
+        first["sources"][1], load_image(image_dir / "image_02/data/0000000001.png", (32, 64))
+    )
+    torch.testing.assert_close(first["sources_right"][0], first["right"])
+    last = dataset[2]  # a camera-3 line: mirrored, t+1 = 5 does not exist
+    assert last["source_valid"].tolist() == [True, False]
+    torch.testing.assert_close(last["sources"][1], last["left"])
+    assert dataset[0]["source_valid"].tolist() == [True, True]
+    # num_frames=2 reads t+1 only: frame 4 is the one boundary sample.
+    two = raw_dataset(tmp_path, split, num_frames=2)
+    assert two.boundary_samples == 1 and two[2]["source_valid"].tolist() == [False]
+    assert raw_dataset(tmp_path, split, num_frames=1).boundary_samples == 0
+    assert "source_valid" not in raw_dataset(tmp_path, split, num_frames=1)[0]
+
+
+def test_raw_dataset_missing_neighbour_inside_the_drive_names_file_and_line(tmp_path: Path) -> None:
+    split = write_raw_tree(tmp_path, lines=[f"{DRIVE} 2 l", f"{DRIVE} 3 l"])
+    missing = tmp_path / DRIVE / "image_03/data/0000000004.png"
+    missing.unlink()  # inside the drive's range 0..4: a genuinely missing file, not a drive end
     dataset = raw_dataset(tmp_path, split)
-    with pytest.raises(
-        DataError, match=r"temporal neighbour t-1 of this line is missing .*frame -1 cannot exist"
-    ) as err:
+    assert dataset.boundary_samples == 0
+    dataset[0]
+    with pytest.raises(DataError, match=r"temporal neighbour t\+1 of this line is missing") as err:
         dataset[1]
-    assert str(err.value).startswith(f"{split}:2:")
+    assert str(err.value).startswith(f"{split}:2:") and str(missing) in str(err.value)
+    assert "span frames 0..4" in str(err.value)
     with pytest.raises(DataError) as err:
         dataset.check_files()
     assert str(err.value).startswith(f"{split}:2:")

@@ -33,6 +33,7 @@ from omegaconf.errors import OmegaConfBaseException
 from undemon.errors import ConfigError
 
 __all__ = [
+    "L3AP_FORMS",
     "NETS",
     "AugmentConfig",
     "CameraInfo",
@@ -82,6 +83,16 @@ class LossConfig:
     #: (like monodepth) averages over every pixel; those pixels can only be matched against the sampler's
     #: zero padding, which drags their disparity towards 0 (the dark strip at the left edge).
     mask_out_of_view: bool = False
+    #: The temporal term L3ap. ``paper``: the paper's equation, one source ``I_{t+1}``, every pixel
+    #: averaged (no validity mask). ``all_sources_masked``: every source of the snippet (``t-1`` and
+    #: ``t+1`` for 3 frames), each averaged over the pixels whose warp lands inside the source image
+    #: (``inverse_warp``'s validity), the terms summed. Either way a source filled at a drive end
+    #: (``source_valid`` False) adds nothing.
+    l3ap: str = "paper"
+
+
+#: The forms of :attr:`LossConfig.l3ap`.
+L3AP_FORMS: tuple[str, ...] = ("paper", "all_sources_masked")
 
 
 @dataclass
@@ -730,6 +741,8 @@ def validate_model_config(
         raise ConfigError(
             f"{prefix}.loss.num_scales", f"must be 1..4 (the nets' outputs), got {loss.num_scales}"
         )
+    if loss.l3ap not in L3AP_FORMS:
+        raise ConfigError(f"{prefix}.loss.l3ap", f"must be one of {L3AP_FORMS}, got {loss.l3ap!r}")
     for name in ("lambda_ap1", "lambda_ap2", "lambda_ap3", "lambda_ds", "lambda_lr", "charb_eps"):
         if getattr(loss, name) < 0:
             raise ConfigError(f"{prefix}.loss.{name}", f"must be >= 0, got {getattr(loss, name)}")

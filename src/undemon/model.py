@@ -20,10 +20,12 @@ paper's sum ``L^l + L^r``.
 - **L2ap** (DISNet): ``I''_r = DISNet([I_l, d_r])``, ``I''_l = DISNet([I_r, d_l])`` at full resolution
   (d from DispNet's finest output); its 4 outputs are compared with the target pyramid. Gradients flow
   into DispNet through the disparity channel.
-- **L3ap** (PoseNet): ``I_t`` reconstructed from every source of the snippet (``t-1, t+1`` or ``t+1``)
-  by ``inverse_warp`` with metric depth ``fx·B/(d_l·W)`` from the left disparity at scale s (the batch's
-  ``K`` scaled to the level, and ``baseline``), the predicted ``T_{t→source}`` and ``K``, masked by the
-  warp validity; summed over sources.
+- **L3ap** (PoseNet): ``I_t`` reconstructed from a source of the snippet by ``inverse_warp`` with metric
+  depth ``fx·B/(d_l·W)`` from the left disparity at scale s (the batch's ``K`` scaled to the level, and
+  ``baseline``), the predicted ``T_{t→source}`` and ``K``. ``loss.l3ap``: ``paper`` (default) = the
+  paper's equation, the one source ``I_{t+1}``, every pixel averaged; ``all_sources_masked`` = every
+  source (``t-1, t+1``), each averaged over the pixels whose warp lands in the source image, summed.
+  Samples whose source was filled at a drive end (``source_valid`` False) add nothing to that term.
 - **Lds**: edge-aware smoothness of ``d_l`` and ``d_r`` with weight ``λ_ds/2^s``; **Llr**: L1 left-right
   consistency.
 
@@ -325,16 +327,19 @@ class UnDEMoN(LightningModule):
         return self._source_transforms(batch, torch.float64)
 
     def _temporal_warp(
-        self, batch: Mapping[str, Any], left_disps: list[Tensor], num_scales: int
+        self, batch: Mapping[str, Any], left_disps: list[Tensor], num_scales: int, only: int | None = None
     ) -> tuple[list[Tensor], list[Tensor], int]:
-        """Reconstructions of ``I_t`` from each source at each scale.
+        """Reconstructions of ``I_t`` from the sources at each scale (every source, or source ``only``).
 
         Returns ``(warped, valid, S)`` with ``warped[s]: B·S,3,h,w`` and ``valid[s]: B·S,1,h,w`` ordered
-        sample-major (row ``b·S + i`` is source ``i`` of sample ``b``).
+        sample-major (row ``b·S + i`` is source ``i`` of sample ``b``; ``S = 1`` with ``only``).
         """
         left, sources = batch["left"], batch["sources"]
+        transforms = self._source_transforms(batch, left.dtype)
+        if only is not None:
+            sources, transforms = sources[:, only : only + 1], transforms[:, only : only + 1]
         n_src = sources.shape[1]
-        transforms = self._source_transforms(batch, left.dtype).flatten(0, 1)
+        transforms = transforms.flatten(0, 1)
         src_pyramid = image_pyramid(sources.flatten(0, 1), num_scales)
         intrinsics = pyramid_intrinsics(batch["K"].to(left.dtype), num_scales)
         baseline = batch["baseline"].to(left.dtype)
@@ -353,19 +358,36 @@ class UnDEMoN(LightningModule):
             valid.append(v_s)
         return warped, valid, n_src
 
+    @staticmethod
+    def _next_source(batch: Mapping[str, Any]) -> int:
+        """Index of ``I_{t+1}`` among the batch's sources (ordered ``t-k … t-1, t+1 … t+k`` or ``t+1``)."""
+        return batch["sources"].shape[1] // 2
+
     def _temporal_loss(
         self, batch: Mapping[str, Any], left_disps: list[Tensor], left_pyramid: list[Tensor]
     ) -> Tensor:
-        """L3ap: Σ_s Σ_sources masked appearance loss of ``I_t`` vs its reconstruction."""
+        """L3ap summed over the scales (``loss.l3ap`` picks the form, see the module docstring)."""
         num_scales = len(left_disps)
-        warped, valid, n_src = self._temporal_warp(batch, left_disps, num_scales)
+        paper = self.cfg.loss.l3ap == "paper"
+        only = self._next_source(batch) if paper else None
+        warped, valid, n_src = self._temporal_warp(batch, left_disps, num_scales, only=only)
+        # B,S: False where the dataset filled a source at a drive end (stereo folders have no such key).
+        source_valid = batch.get("source_valid")
+        if source_valid is not None and only is not None:
+            source_valid = source_valid[:, only : only + 1]
         total = left_pyramid[0].new_zeros(())
         for s in range(num_scales):
             b = left_pyramid[s].shape[0]
             w_s = warped[s].unflatten(0, (b, n_src))
             v_s = valid[s].unflatten(0, (b, n_src))
             for i in range(n_src):
-                total = total + self._appearance(left_pyramid[s], w_s[:, i], mask=v_s[:, i])
+                mask = None if paper else v_s[:, i]
+                if source_valid is not None:
+                    # A per-sample 0/1 weight broadcast to the pixels: with every source real, the paper
+                    # form's mask is all ones and its masked mean is the plain mean.
+                    keep = source_valid[:, i].to(w_s.dtype).view(b, 1, 1, 1)
+                    mask = keep.expand_as(v_s[:, i]) if mask is None else mask * keep
+                total = total + self._appearance(left_pyramid[s], w_s[:, i], mask=mask)
         return total
 
     # --------------------------------------------------------------------------------- training
@@ -455,11 +477,20 @@ class UnDEMoN(LightningModule):
 
     def _update_pose_metrics(self, batch: Mapping[str, Any], metric: PoseMetrics) -> None:
         """Each sample's window as one snippet (eval.py's odometry protocol with ``snippet_length`` =
-        the window length): PoseNet's ``T_{t→source}`` against ``gt_poses`` (``B,S,4,4``)."""
+        the window length): PoseNet's ``T_{t→source}`` against ``gt_poses`` (``B,S,4,4``). Windows cut
+        by a sequence end (a source filled, ``source_valid`` False) are not complete snippets and are
+        left out (the dataset logs how many samples those are)."""
         pred = self._source_transforms(batch, torch.float64)
+        gt = batch["gt_poses"]
+        source_valid = batch.get("source_valid")
+        if source_valid is not None:
+            complete = source_valid.all(dim=1)
+            pred, gt = pred[complete], gt[complete]
+            if pred.shape[0] == 0:
+                return
         num_frames = pred.shape[1] + 1
         metric.update(
-            window_snippet(window_from_sources(batch["gt_poses"], num_frames)),
+            window_snippet(window_from_sources(gt, num_frames)),
             window_snippet(window_from_sources(pred, num_frames)),
         )
 
@@ -518,9 +549,8 @@ class UnDEMoN(LightningModule):
         if dis is not None:
             out["dis_left"], out["dis_right"] = dis[:b], dis[b:]
         if self.has_posenet and batch.get("sources") is not None and "K" in batch:
-            warped, valid, n_src = self._temporal_warp(batch, [d0[:, 0:1]], 1)
-            # Sources are ordered t-1, t+1 (or just t+1): the last one is I_{t+1}.
-            recon = (warped[0] * valid[0]).unflatten(0, (b, n_src))[:, -1]
+            warped, valid, _ = self._temporal_warp(batch, [d0[:, 0:1]], 1, only=self._next_source(batch))
+            recon = warped[0] * valid[0]
             out["temporal_target"] = left
             out["temporal_recon"] = recon
         return out

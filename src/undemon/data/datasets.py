@@ -17,11 +17,17 @@ Conventions
   valid left view of the mirrored world, so the design's "right camera at +baseline" still holds.
 * **Temporal neighbours**: ``num_frames = 2`` uses frame ``t+1``; odd ``n = 2k+1`` uses
   ``t-k … t-1, t+1 … t+k`` (``n = 3``: ``t-1, t+1``), always within the same drive / sequence.
+* **Drive ends** (:mod:`undemon.kitti.frames`): each drive's frame range comes from one listing of its
+  camera-2 image folder. A neighbour outside it (``t-1`` of a drive's first frame, ``t+1`` of its last)
+  is filled with the target frame and flagged ``False`` in ``source_valid``, so the line is kept and that
+  source adds no temporal loss term; a neighbour inside the range that is not on disk is an error naming
+  the file. Each dataset logs once how many of its samples used this.
 """
 
 from __future__ import annotations
 
 import functools
+import logging
 from abc import ABC, abstractmethod
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -44,9 +50,20 @@ from undemon.kitti.files import (
     read_uint16_png,
     resolve_image,
 )
+from undemon.kitti.frames import (
+    FrameRange,
+    Snippet,
+    list_frames,
+    list_stereo_frames,
+    snippet_sources,
+    source_offsets,
+    target_position,
+)
 from undemon.kitti.layout import STEREO_KEY_FRAME, OdometryLayout, RawLayout, StereoLayout, drive_date
 from undemon.kitti.lidar import GT_SOURCES, GtLocation, ground_truth_depth
 from undemon.kitti.splits import SplitEntry, parse_split_file
+
+log = logging.getLogger(__name__)
 
 #: Sample keys whose tensors differ in size between samples (native-resolution GT): collated as lists.
 LIST_KEYS: frozenset[str] = frozenset({"gt_depth", "gt_disp"})
@@ -83,24 +100,6 @@ def mirror_intrinsics(K: np.ndarray, width: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 # Snippets, the image cache and the datasets
 # --------------------------------------------------------------------------------------------------
-
-
-def source_offsets(num_frames: int) -> tuple[int, ...]:
-    """Frame offsets of the temporal sources: ``()``, ``(1,)``, ``(-1, 1)``, ``(-2, -1, 1, 2)``, …"""
-    if num_frames == 1:
-        return ()
-    if num_frames == 2:
-        return (1,)
-    if num_frames > 2 and num_frames % 2 == 1:
-        k = num_frames // 2
-        return (*range(-k, 0), *range(1, k + 1))
-    raise ValueError(f"num_frames must be 1, 2 or odd, got {num_frames}")
-
-
-def target_position(num_frames: int) -> int:
-    """Position of the target in its window of ``num_frames`` frames in time order (2: 0, 3: 1, 5: 2),
-    i.e. the number of sources before it in :func:`source_offsets`."""
-    return -min(0, *source_offsets(num_frames))
 
 
 class ImageCache:
@@ -146,7 +145,8 @@ class KittiDataset(Dataset, ABC):
     A sample is a dict of tensors (see ``docs/design.md``), at network resolution ``(H, W)``:
 
     ``left``, ``right`` (``3,H,W``); ``sources``, ``sources_right`` (``S,3,H,W``, only when
-    ``num_frames > 1``); ``K`` (``3,3`` float32, intrinsics of ``left`` at ``(H, W)``); ``baseline``
+    ``num_frames > 1``, with ``source_valid`` (``S`` bool, ``False`` for a source filled at a drive
+    end)); ``K`` (``3,3`` float32, intrinsics of ``left`` at ``(H, W)``); ``baseline``
     (``()`` float32, m); ``index`` (``()`` int64, position in the split file); ``native_size``
     (``(2,)`` int64, ``(H_n, W_n)`` of the source images); ``native_focal`` (``()`` float32, fx at native
     resolution). Subclasses add ground truth when ``with_gt`` is set.
@@ -184,6 +184,28 @@ class KittiDataset(Dataset, ABC):
                 )
         self._calibs: dict[str, RawCalib] = {}
         self._image_cache = ImageCache(cache_mb)
+        self._ranges: dict[object, FrameRange | None] = {}
+        # One Snippet per line (None where the target frame itself is not in the listing: resolving the
+        # target then raises the usual "image not found" naming the file).
+        self.snippets: list[Snippet | None] = []
+        self.boundary_samples = 0
+        if self.offsets:
+            for entry in self.entries:
+                frame_range = self.frame_range(entry)
+                snippet = None
+                if frame_range is not None and entry.frame in frame_range:
+                    snippet = snippet_sources(entry.frame, self.offsets, frame_range)
+                    self.boundary_samples += snippet.at_boundary
+                self.snippets.append(snippet)
+            log.info(
+                "%s (%s): %d of %d samples sit at a drive's first or last frame; their missing neighbours"
+                " are filled with the target frame and add no temporal loss term (num_frames=%d)",
+                type(self).__name__,
+                self.split_file,
+                self.boundary_samples,
+                len(self.entries),
+                self.num_frames,
+            )
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -199,13 +221,27 @@ class KittiDataset(Dataset, ABC):
         """Entries with the same key share a calibration (read once, cached)."""
 
     @abstractmethod
+    def range_key(self, entry: SplitEntry) -> object:
+        """Entries with the same key share a frame range (a drive, a sequence, a multi-view sequence)."""
+
+    @abstractmethod
+    def list_range(self, entry: SplitEntry) -> FrameRange | None:
+        """The frame range of ``entry``'s drive from one listing of its camera-2 images (``None`` when the
+        folder is missing or empty)."""
+
+    @abstractmethod
     def load_calib(self, entry: SplitEntry) -> RawCalib:
         """Read the calibration of ``entry`` from disk."""
 
     def ground_truth(
-        self, entry: SplitEntry, calib: RawCalib, native_size: tuple[int, int]
+        self,
+        entry: SplitEntry,
+        calib: RawCalib,
+        native_size: tuple[int, int],
+        snippet: Snippet | None = None,
     ) -> dict[str, Tensor]:
-        """GT tensors for this entry (already mirrored for camera-3 lines); empty by default."""
+        """GT tensors for this entry (already mirrored for camera-3 lines; ``snippet``: its sources, when
+        the dataset reads snippets); empty by default."""
         return {}
 
     # ---- shared logic ------------------------------------------------------------------------------
@@ -217,39 +253,63 @@ class KittiDataset(Dataset, ABC):
             self._calibs[key] = self.load_calib(entry)
         return self._calibs[key]
 
-    def _resolve(self, entry: SplitEntry, cam: int, offset: int) -> Path:
-        """Image path; a missing temporal neighbour is reported against the split line."""
-        if offset == 0:
-            try:
-                return resolve_image(self.image_stem(entry, cam, 0), self.image_ext)
-            except DataError as err:
-                raise DataError(err.path, f"{err.reason}; listed in {self.split_file}:{entry.line}") from None
+    def frame_range(self, entry: SplitEntry) -> FrameRange | None:
+        """The (cached) frame range of ``entry``'s drive / sequence, ``None`` when nothing is listed."""
+        key = self.range_key(entry)
+        if key not in self._ranges:
+            self._ranges[key] = self.list_range(entry)
+        return self._ranges[key]
+
+    def _resolve_target(self, entry: SplitEntry, cam: int) -> Path:
+        """The target frame's image of camera ``cam``; a missing one is reported against the split line."""
         try:
-            if entry.frame + offset < 0:
-                raise DataError(self.image_stem(entry, cam, 0), f"frame {entry.frame + offset} cannot exist")
-            return resolve_image(self.image_stem(entry, cam, offset), self.image_ext)
+            return resolve_image(self.image_stem(entry, cam, 0), self.image_ext)
         except DataError as err:
-            raise DataError(
-                self.split_file,
-                f"temporal neighbour t{offset:+d} of this line is missing ({err}); num_frames="
-                f"{self.num_frames} needs frames {list(self.offsets)} around every listed frame of the same"
-                " drive: remove the line from the split or lower num_frames",
-                line=entry.line,
-            ) from None
+            raise DataError(err.path, f"{err.reason}; listed in {self.split_file}:{entry.line}") from None
+
+    def _source_paths(self, index: int, cam: int) -> list[Path]:
+        """Images of camera ``cam`` for each source of sample ``index`` (the target's where a source is
+        filled at a drive end); a missing neighbour inside the drive is a DataError naming the file."""
+        entry = self.entries[index]
+        snippet = self.snippets[index]
+        if snippet is None:
+            # The target is not in the drive's listing: this names the missing target image.
+            self._resolve_target(entry, cam)
+            raise DataError(self.split_file, "the drive's image folder changed while reading", line=entry.line)
+        paths = []
+        for offset, valid in zip(self.offsets, snippet.valid, strict=True):
+            if not valid:
+                paths.append(self._resolve_target(entry, cam))
+                continue
+            try:
+                paths.append(resolve_image(self.image_stem(entry, cam, offset), self.image_ext))
+            except DataError as err:
+                frame_range = self.frame_range(entry)
+                assert frame_range is not None
+                raise DataError(
+                    self.split_file,
+                    f"temporal neighbour t{offset:+d} of this line is missing ({err}); the drive's images"
+                    f" span frames {frame_range.first}..{frame_range.last}, so num_frames="
+                    f"{self.num_frames} needs this one: restore the file, remove the line from the split"
+                    " or lower num_frames",
+                    line=entry.line,
+                ) from None
+        return paths
 
     def check_files(self) -> None:
         """Resolve every image of every sample now (raises the first DataError) instead of mid-epoch."""
-        for entry in self.entries:
+        for index, entry in enumerate(self.entries):
             self.calib(entry)
-            for offset in (0, *self.offsets):
-                for cam in (2, 3):
-                    self._resolve(entry, cam, offset)
+            for cam in (2, 3):
+                self._resolve_target(entry, cam)
+                if self.offsets:
+                    self._source_paths(index, cam)
 
     def camera(self, index: int) -> tuple[np.ndarray, tuple[int, int], float]:
         """``(K at network resolution (3,3), native (H, W), baseline)`` of sample ``index``."""
         entry = self.entries[index]
         calib = self.calib(entry)
-        native = self._native_size(self._resolve(entry, entry.cam, 0), calib)
+        native = self._native_size(self._resolve_target(entry, entry.cam), calib)
         return self._intrinsics(entry, calib, native), native, calib.baseline
 
     def gt_depth(self, index: int) -> Tensor | None:
@@ -257,7 +317,7 @@ class KittiDataset(Dataset, ABC):
         images, or ``None`` when this layout / ``gt_source`` gives no depth (e.g. odometry)."""
         entry = self.entries[index]
         calib = self.calib(entry)
-        native = self._native_size(self._resolve(entry, entry.cam, 0), calib)
+        native = self._native_size(self._resolve_target(entry, entry.cam), calib)
         return self.ground_truth(entry, calib, native).get("gt_depth")
 
     def _native_size(self, path: Path, calib: RawCalib) -> tuple[int, int]:
@@ -300,26 +360,30 @@ class KittiDataset(Dataset, ABC):
         calib = self.calib(entry)
         target, partner = entry.cam, 5 - entry.cam
         mirror = entry.cam == 3
-        left_path = self._resolve(entry, target, 0)
+        left_path = self._resolve_target(entry, target)
         native = self._native_size(left_path, calib)
         sample: dict[str, Tensor] = {
             "left": self._load_view(left_path, native, mirror),
-            "right": self._load_view(self._resolve(entry, partner, 0), native, mirror),
+            "right": self._load_view(self._resolve_target(entry, partner), native, mirror),
         }
         if self.offsets:
+            snippet = self.snippets[index]
             sample["sources"] = torch.stack(
-                [self._load_view(self._resolve(entry, target, o), native, mirror) for o in self.offsets]
+                [self._load_view(p, native, mirror) for p in self._source_paths(index, target)]
             )
             sample["sources_right"] = torch.stack(
-                [self._load_view(self._resolve(entry, partner, o), native, mirror) for o in self.offsets]
+                [self._load_view(p, native, mirror) for p in self._source_paths(index, partner)]
             )
+            assert snippet is not None  # _source_paths raised otherwise
+            sample["source_valid"] = torch.tensor(snippet.valid, dtype=torch.bool)
         sample["K"] = torch.from_numpy(self._intrinsics(entry, calib, native)).float()
         sample["baseline"] = torch.tensor(calib.baseline, dtype=torch.float32)
         sample["index"] = torch.tensor(index, dtype=torch.int64)
         sample["native_size"] = torch.tensor(native, dtype=torch.int64)
         sample["native_focal"] = torch.tensor(calib.projection(target)[0, 0], dtype=torch.float32)
         if self.with_gt:
-            sample.update(self.ground_truth(entry, calib, native))
+            snippet = self.snippets[index] if self.offsets else None
+            sample.update(self.ground_truth(entry, calib, native, snippet))
         return sample
 
 
@@ -385,8 +449,19 @@ class KittiRawDataset(KittiDataset):
     def load_calib(self, entry: SplitEntry) -> RawCalib:
         return load_raw_calib(self.layout.date_dir(self.calib_key(entry)))
 
+    def range_key(self, entry: SplitEntry) -> object:
+        return entry.folder
+
+    def list_range(self, entry: SplitEntry) -> FrameRange | None:
+        frames = list_frames(self.layout.image_dir(entry.folder, 2))
+        return FrameRange.of(frames) if frames else None
+
     def ground_truth(
-        self, entry: SplitEntry, calib: RawCalib, native_size: tuple[int, int]
+        self,
+        entry: SplitEntry,
+        calib: RawCalib,
+        native_size: tuple[int, int],
+        snippet: Snippet | None = None,
     ) -> dict[str, Tensor]:
         if self.gt_source == "none":
             return {}
@@ -423,8 +498,31 @@ class KittiStereo2015Dataset(KittiDataset):
     def load_calib(self, entry: SplitEntry) -> RawCalib:
         return load_cam_to_cam_calib(self.layout.calib(entry.folder, entry.frame))
 
+    def range_key(self, entry: SplitEntry) -> object:
+        return (entry.folder, entry.frame)
+
+    def list_range(self, entry: SplitEntry) -> FrameRange | None:
+        # One listing of image_2 per folder serves all 200 indices; offsets are relative to frame 10.
+        if entry.folder not in self._stereo_listing:
+            image_dir = self.layout.image_stem(entry.folder, 2, 0).parent
+            self._stereo_listing[entry.folder] = list_stereo_frames(image_dir) or {}
+        frames = self._stereo_listing[entry.folder].get(entry.frame)
+        if not frames:
+            return None
+        frame_range = FrameRange.of(f - STEREO_KEY_FRAME for f in frames)
+        # The line names the key frame (offset 0): express the range in offsets around it.
+        return FrameRange(entry.frame + frame_range.first, entry.frame + frame_range.last)
+
+    @functools.cached_property
+    def _stereo_listing(self) -> dict[str, dict[int, set[int]]]:
+        return {}
+
     def ground_truth(
-        self, entry: SplitEntry, calib: RawCalib, native_size: tuple[int, int]
+        self,
+        entry: SplitEntry,
+        calib: RawCalib,
+        native_size: tuple[int, int],
+        snippet: Snippet | None = None,
     ) -> dict[str, Tensor]:
         if entry.cam != 2:
             raise DataError(self.split_file, "KITTI 2015 GT exists for the left image only", line=entry.line)
@@ -440,7 +538,8 @@ class KittiOdometryDataset(KittiDataset):
 
     GT key (``with_gt`` and ``num_frames > 1``): ``gt_poses`` (``S,4,4`` float32) = ``T_{target→source_i}``
     in the coordinates of the camera of ``left`` (the poses file is for cam 0; the fixed cam-0 -> cam-2/3
-    offset from ``calib.txt`` is applied, and mirrored samples get ``M·T·M`` with ``M = diag(-1,1,1,1)``).
+    offset from ``calib.txt`` is applied, and mirrored samples get ``M·T·M`` with ``M = diag(-1,1,1,1)``);
+    the identity for a source filled at a sequence end (``source_valid`` False).
     """
 
     kind = "odometry"
@@ -463,6 +562,13 @@ class KittiOdometryDataset(KittiDataset):
     def load_calib(self, entry: SplitEntry) -> RawCalib:
         return load_odometry_calib(self.layout.sequence_dir(entry.folder))
 
+    def range_key(self, entry: SplitEntry) -> object:
+        return entry.folder
+
+    def list_range(self, entry: SplitEntry) -> FrameRange | None:
+        frames = list_frames(self.layout.image_stem(entry.folder, 2, 0).parent)
+        return FrameRange.of(frames) if frames else None
+
     def poses(self, sequence: str) -> np.ndarray:
         """``(N,4,4)`` cam-0 poses of a sequence (cached)."""
         if sequence not in self._poses:
@@ -470,7 +576,11 @@ class KittiOdometryDataset(KittiDataset):
         return self._poses[sequence]
 
     def ground_truth(
-        self, entry: SplitEntry, calib: RawCalib, native_size: tuple[int, int]
+        self,
+        entry: SplitEntry,
+        calib: RawCalib,
+        native_size: tuple[int, int],
+        snippet: Snippet | None = None,
     ) -> dict[str, Tensor]:
         if not self.offsets:
             return {}
@@ -479,7 +589,12 @@ class KittiOdometryDataset(KittiDataset):
         to_cam = calib.cam0_to_cam(entry.cam)
         mirror = np.diag([-1.0, 1.0, 1.0, 1.0])
         relative = []
-        for offset in self.offsets:
+        valid = snippet.valid if snippet is not None else (True,) * len(self.offsets)
+        for offset, real in zip(self.offsets, valid, strict=True):
+            if not real:
+                # A source filled at a sequence end is the target itself: the identity.
+                relative.append(np.eye(4))
+                continue
             t, s = entry.frame, entry.frame + offset
             if not (0 <= t < len(poses) and 0 <= s < len(poses)):
                 raise DataError(pose_file, f"no pose for frame {max(t, s)} (file has {len(poses)} poses)")

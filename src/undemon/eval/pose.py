@@ -35,7 +35,7 @@ from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_
 from PIL import Image, ImageDraw
 from torch import Tensor
 
-from undemon.data.datasets import source_offsets, target_position
+from undemon.kitti.frames import source_offsets, target_position
 from undemon.eval.metrics import PerImageMetric
 from undemon.io import atomic_open, atomic_write_text
 from undemon.report import POSE_METRIC_NAMES
@@ -136,7 +136,7 @@ def window_snippet(to_frame: ArrayLike) -> Tensor:
 
 def window_from_sources(to_sources: ArrayLike, num_frames: int) -> Tensor:
     """``[B, n, 4, 4]`` windows in time order for :func:`window_snippet`, from ``to_sources``
-    ``[B, n-1, 4, 4]`` = ``T_{target→source_i}`` in :func:`~undemon.data.datasets.source_offsets` order
+    ``[B, n-1, 4, 4]`` = ``T_{target→source_i}`` in :func:`~undemon.kitti.frames.source_offsets` order
     (PoseNet's output order, and the dataset's ``gt_poses``), with the identity at the target."""
     t = _f64(to_sources)
     offsets = source_offsets(num_frames)

@@ -41,13 +41,7 @@ from torch.utils.data import DataLoader, Dataset
 from undemon.checkpoint import build_nets
 from undemon.config import PROTOCOL_MODES, DataConfig, EvalConfig, to_dataclass
 from undemon.data.datamodule import dataset_root, prepare_synthetic_world, split_path
-from undemon.data.datasets import (
-    KittiRawDataset,
-    KittiStereo2015Dataset,
-    collate,
-    source_offsets,
-    target_position,
-)
+from undemon.data.datasets import KittiRawDataset, KittiStereo2015Dataset, collate
 from undemon.errors import ConfigError, DataError
 from undemon.eval.metrics import DepthMetrics
 from undemon.eval.pose import (
@@ -69,6 +63,7 @@ from undemon.geometry import pose_vec_to_mat
 from undemon.inference import disparity_to_depth_at_gt, predict_disparity, resolve_device
 from undemon.io import atomic_open, atomic_write_bytes
 from undemon.kitti.files import ImageExt, load_image, read_poses, read_times, resolve_image
+from undemon.kitti.frames import source_offsets, target_position
 from undemon.kitti.layout import OdometryLayout
 from undemon.kitti.lidar import GtLocation, cached_gt_depths, ground_truth_depth, gt_cache_path
 from undemon.kitti.splits import SplitEntry, parse_split_file
