@@ -16,13 +16,13 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from undemon.config import EvalConfig
-from undemon.kitti.frames import source_offsets, target_position
 from undemon.errors import ConfigError, DataError
 from undemon.eval.published import published_rows
 from undemon.eval.runner import evaluate, run_from_config
 from undemon.geometry import mat_to_pose_vec
 from undemon.kitti.calib import load_raw_calib
 from undemon.kitti.files import read_poses, read_uint16_png
+from undemon.kitti.frames import source_offsets, target_position
 from undemon.kitti.splits import parse_split_file
 from undemon.report import comparison_table
 

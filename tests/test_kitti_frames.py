@@ -33,7 +33,7 @@ def test_snippet_sources_fills_and_flags_the_sources_outside_the_range() -> None
     assert snippet_sources(3, (), drive).frames == () and not snippet_sources(3, (), drive).at_boundary
     # A range that does not start at 0 (a tree holding part of a drive).
     assert snippet_sources(100, (-1, 1), FrameRange(100, 101)).valid == (False, True)
-    with pytest.raises(ValueError, match="frame 10 lies outside the frame range 0..9"):
+    with pytest.raises(ValueError, match=r"frame 10 lies outside the frame range 0\.\.9"):
         snippet_sources(10, (-1, 1), drive)
     with pytest.raises(ValueError, match="empty frame range"):
         FrameRange(3, 2)

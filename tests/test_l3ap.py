@@ -133,5 +133,5 @@ def test_a_batch_without_any_real_source_trains_without_a_temporal_term() -> Non
 
 
 def test_an_unknown_form_is_a_config_error() -> None:
-    with pytest.raises(ConfigError, match="model.loss.l3ap"):
+    with pytest.raises(ConfigError, match=r"model\.loss\.l3ap"):
         UnDEMoN(ModelConfig(loss=LossConfig(l3ap="t+1")), height=H, width=W, num_frames=3)

@@ -57,7 +57,6 @@ from undemon.kitti.frames import (
     list_stereo_frames,
     snippet_sources,
     source_offsets,
-    target_position,
 )
 from undemon.kitti.layout import STEREO_KEY_FRAME, OdometryLayout, RawLayout, StereoLayout, drive_date
 from undemon.kitti.lidar import GT_SOURCES, GtLocation, ground_truth_depth
@@ -275,7 +274,9 @@ class KittiDataset(Dataset, ABC):
         if snippet is None:
             # The target is not in the drive's listing: this names the missing target image.
             self._resolve_target(entry, cam)
-            raise DataError(self.split_file, "the drive's image folder changed while reading", line=entry.line)
+            raise DataError(
+                self.split_file, "the drive's image folder changed while reading", line=entry.line
+            )
         paths = []
         for offset, valid in zip(self.offsets, snippet.valid, strict=True):
             if not valid:

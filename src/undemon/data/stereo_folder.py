@@ -33,10 +33,10 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from undemon.data.datasets import scale_intrinsics
-from undemon.kitti.frames import source_offsets
 from undemon.errors import DataError
 from undemon.kitti.calib import read_calib_file
 from undemon.kitti.files import image_to_tensor, read_image, read_image_size
+from undemon.kitti.frames import source_offsets
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 _CALIB_KEYS = {"focal": True, "baseline": True, "cx": False, "cy": False}  # key -> required

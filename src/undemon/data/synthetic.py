@@ -57,12 +57,15 @@ bytes as a single process.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import multiprocessing
 import os
+import resource
 import secrets
 import shutil
 import time
+import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -83,14 +86,22 @@ from undemon.kitti.calib import write_calib_file
 from undemon.kitti.files import (
     format_numbers,
     write_poses,
+    write_rgb_jpeg,
     write_rgb_png,
     write_text,
     write_times,
     write_uint16_png,
     write_velodyne,
 )
-from undemon.kitti.layout import OdometryLayout, RawLayout, StereoLayout
-from undemon.kitti.splits import write_split_file
+from undemon.kitti.layout import STEREO_KEY_FRAME, OdometryLayout, RawLayout, StereoLayout, drive_date
+from undemon.kitti.splits import (
+    PKG_PREFIX,
+    SplitEntry,
+    format_split_line,
+    parse_split_file,
+    resolve_split_path,
+    write_split_file,
+)
 
 #: 2: the KITTI 2015 tree moved from ``stereo_2015/`` to ``kitti_stereo/`` (one name per data mode).
 FORMAT_VERSION = 2
@@ -157,12 +168,17 @@ class Rig:
     fy: float  # px
     cx: float  # px, KITTI 1-based convention (see the module docstring)
     cy: float  # px, KITTI 1-based convention
-    velo_to_cam: np.ndarray = field(repr=False)  # (4,4) Tr_velo_to_cam (velo -> camera 0)
+    velo_to_cam: np.ndarray = field(repr=False)  # (4,4) velo -> rectified camera 0 (what is rendered)
+    camera_x: tuple[float, float, float, float] = CAMERA_X  # x of cameras 0..3 in the camera-0 frame (m)
+    #: (3,3) R_rect_00 as written (rectified = R_rect · unrectified camera 0); identity by default.
+    r_rect: np.ndarray = field(default_factory=lambda: np.eye(3), repr=False)
+    #: (4,4) Tr_velo_to_cam as written (velo -> unrectified camera 0); ``None`` = ``velo_to_cam``.
+    tr_velo_to_cam: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def baseline(self) -> float:
         """Distance between cameras 2 and 3 (m)."""
-        return CAMERA_X[3] - CAMERA_X[2]
+        return self.camera_x[3] - self.camera_x[2]
 
     @property
     def K(self) -> np.ndarray:
@@ -173,26 +189,54 @@ class Rig:
         """Rectified projection (3x4) of camera ``cam`` from camera-0 coordinates, as written."""
         K = np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
         P = np.concatenate([K, np.zeros((3, 1))], axis=1)
-        P[0, 3] = _written(-self.fx * CAMERA_X[cam])
+        P[0, 3] = _written(-self.fx * self.camera_x[cam])
         return P
 
     def cam_to_cam0(self, cam: int) -> np.ndarray:
         """T_cam0_cam (4x4): camera ``cam`` is camera 0 shifted along x."""
         T = np.eye(4)
-        T[0, 3] = CAMERA_X[cam]
+        T[0, 3] = self.camera_x[cam]
         return T
+
+    @property
+    def velo_file(self) -> np.ndarray:
+        """(4,4) the ``Tr_velo_to_cam`` of ``calib_velo_to_cam.txt`` (velo -> unrectified camera 0)."""
+        return self.velo_to_cam if self.tr_velo_to_cam is None else self.tr_velo_to_cam
+
+    def scaled(self, scale: float) -> Rig:
+        """The same cameras rendering ``round(scale·H) x round(scale·W)`` images (pixel-centre rule, so an
+        image rendered here and resized to ``H x W`` with an ``align_corners=False`` filter lines up)."""
+        height, width = round(self.height * scale), round(self.width * scale)
+        sx, sy = width / self.width, height / self.height
+        # 1-based principal point -> 0-based, the pixel-centre rescale, back to 1-based.
+        return dataclasses.replace(
+            self,
+            height=height,
+            width=width,
+            fx=self.fx * sx,
+            fy=self.fy * sy,
+            cx=(self.cx - 0.5) * sx + 0.5,
+            cy=(self.cy - 0.5) * sy + 0.5,
+        )
+
+
+def _kitti_velo_rotation() -> np.ndarray:
+    """LiDAR axes (x forward, y left, z up) to camera axes (z, -x, -y), tilted by a few mrad as in the
+    real calibration."""
+    permutation = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    return rot_x(-0.0148) @ rot_y(0.0075) @ rot_z(0.0006) @ permutation
+
+
+#: KITTI's LiDAR -> camera-0 translation (m): the scanner sits 0.27 m behind and 0.08 m above camera 0.
+_VELO_T = (-4.069766e-03, -7.631618e-02, -2.717806e-01)
 
 
 def make_rig(height: int, width: int) -> Rig:
     """KITTI 2011_09_26 intrinsics scaled to ``height x width`` and a KITTI-like LiDAR mounting."""
     sx, sy = width / 1242.0, height / 375.0
-    # The LiDAR axes (x forward, y left, z up) map to camera (z, -x, -y), tilted by a few mrad as in
-    # the real calibration.
-    permutation = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
-    rotation = rot_x(-0.0148) @ rot_y(0.0075) @ rot_z(0.0006) @ permutation
     velo_to_cam = np.eye(4)
-    velo_to_cam[:3, :3] = np.vectorize(_written)(rotation)
-    velo_to_cam[:3, 3] = (-4.069766e-03, -7.631618e-02, -2.717806e-01)
+    velo_to_cam[:3, :3] = np.vectorize(_written)(_kitti_velo_rotation())
+    velo_to_cam[:3, 3] = _VELO_T
     return Rig(
         height=height,
         width=width,
@@ -205,19 +249,21 @@ def make_rig(height: int, width: int) -> Rig:
 
 
 def cam_to_cam_entries(rig: Rig) -> list[tuple[str, str]]:
-    """The lines of a KITTI ``calib_cam_to_cam.txt`` for this rig (unrectified = rectified here)."""
+    """The lines of a KITTI ``calib_cam_to_cam.txt`` for this rig (unrectified = rectified, except for
+    ``R_rect_00``)."""
     size = format_numbers((rig.width, rig.height))
     entries = [("calib_time", "09-Jan-2012 13:57:47"), ("corner_dist", format_numbers([9.95e-02]))]
     for cam in range(4):
         P = rig.P_rect(cam)
+        r_rect = rig.r_rect if cam == 0 else np.eye(3)
         entries += [
             (f"S_{cam:02d}", size),
             (f"K_{cam:02d}", format_numbers(P[:, :3].reshape(-1))),
             (f"D_{cam:02d}", format_numbers(np.zeros(5))),
             (f"R_{cam:02d}", format_numbers(np.eye(3).reshape(-1))),
-            (f"T_{cam:02d}", format_numbers((-CAMERA_X[cam], 0.0, 0.0))),
+            (f"T_{cam:02d}", format_numbers((-rig.camera_x[cam], 0.0, 0.0))),
             (f"S_rect_{cam:02d}", size),
-            (f"R_rect_{cam:02d}", format_numbers(np.eye(3).reshape(-1))),
+            (f"R_rect_{cam:02d}", format_numbers(np.asarray(r_rect).reshape(-1))),
             (f"P_rect_{cam:02d}", format_numbers(P.reshape(-1))),
         ]
     return entries
@@ -225,10 +271,11 @@ def cam_to_cam_entries(rig: Rig) -> list[tuple[str, str]]:
 
 def velo_to_cam_entries(rig: Rig) -> list[tuple[str, str]]:
     """The lines of a KITTI ``calib_velo_to_cam.txt``."""
+    tr = rig.velo_file
     return [
         ("calib_time", "15-Mar-2012 11:37:16"),
-        ("R", format_numbers(rig.velo_to_cam[:3, :3].reshape(-1))),
-        ("T", format_numbers(rig.velo_to_cam[:3, 3])),
+        ("R", format_numbers(tr[:3, :3].reshape(-1))),
+        ("T", format_numbers(tr[:3, 3])),
         ("delta_f", format_numbers((0.0, 0.0))),
         ("delta_c", format_numbers((0.0, 0.0))),
     ]
@@ -630,3 +677,498 @@ def generate(root: str | Path, preset: str = "default", seed: int = 0, workers: 
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return root
+
+
+# --------------------------------------------------------------------------------------------------
+# The KITTI-shaped world: the real drive names, frame numbers, image sizes and calibrations
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DateCamera:
+    """The rectified colour cameras of one KITTI raw date, close to the real calibration.
+
+    ``fx`` is KITTI's (docs/evaluation_protocol.md §1.1); ``cx``, ``cy`` and the camera offsets are close
+    to the real ``P_rect_02``/``P_rect_03`` (cameras 2 and 3 at ``cam2_x``/``cam3_x`` of camera 0, so
+    the baseline is 0.530-0.538 m, not exactly 0.54).
+    """
+
+    height: int
+    width: int
+    fx: float
+    cx: float  # 1-based, as in P_rect
+    cy: float
+    cam2_x: float
+    cam3_x: float
+
+
+KITTI_DATES: dict[str, DateCamera] = {
+    "2011_09_26": DateCamera(375, 1242, 721.5377, 609.5593, 172.8540, -0.06217, 0.47055),
+    "2011_09_28": DateCamera(370, 1224, 707.0493, 604.0814, 180.5066, -0.06472, 0.47254),
+    "2011_09_29": DateCamera(374, 1238, 718.3351, 600.3891, 181.5122, -0.06195, 0.46818),
+    "2011_09_30": DateCamera(370, 1226, 707.0912, 601.8873, 183.1104, -0.06631, 0.47159),
+    "2011_10_03": DateCamera(376, 1241, 718.8560, 607.1928, 185.2157, -0.06313, 0.46920),
+}
+#: KITTI odometry sequences 00-10: (raw date of its images, number of frames).
+ODOMETRY_SEQUENCES: dict[int, tuple[str, int]] = {
+    0: ("2011_10_03", 4541),
+    1: ("2011_10_03", 1101),
+    2: ("2011_10_03", 4661),
+    3: ("2011_09_26", 801),
+    4: ("2011_09_30", 271),
+    5: ("2011_09_30", 2761),
+    6: ("2011_09_30", 1101),
+    7: ("2011_09_30", 1101),
+    8: ("2011_09_30", 4071),
+    9: ("2011_09_30", 1591),
+    10: ("2011_09_30", 1201),
+}
+#: KITTI 2015 multi-view sequences run from frame 00 to 20 around the annotated frame 10.
+STEREO_MULTIVIEW = (0, 20)
+#: A full revolution of the 64 beams, every 0.2° (KITTI's HDL-64E turns in ~0.09° steps; the protocol
+#: keeps only the points in front, x >= 0).
+KITTI_LIDAR_STEP, KITTI_LIDAR_FOV = 0.2, 360.0
+#: The JPEG quality of the usual KITTI conversion (monodepth2's README: ImageMagick ``-quality 92``).
+KITTI_JPEG_QUALITY = 92
+#: 3: the KITTI-shaped world (``kind: kitti``) appeared.
+KITTI_FORMAT_VERSION = 1
+
+
+def kitti_rig(date: str) -> Rig:
+    """The rig of a KITTI raw date (:data:`KITTI_DATES`) with a near-identity ``R_rect_00`` like the
+    real one: the written ``Tr_velo_to_cam`` maps into the unrectified camera 0, the renderer uses
+    ``R_rect_00 · Tr_velo_to_cam`` (both as written), as the LiDAR ground truth does."""
+    camera = KITTI_DATES[date]
+    r_rect = np.vectorize(_written)(rot_x(-0.00428) @ rot_y(-0.00745) @ rot_z(-0.00984))
+    rectified = np.eye(4)
+    rectified[:3, :3] = _kitti_velo_rotation()
+    rectified[:3, 3] = _VELO_T
+    tr = np.eye(4)
+    tr[:3] = np.vectorize(_written)(r_rect.T @ rectified[:3])
+    r_rect4 = np.eye(4)
+    r_rect4[:3, :3] = r_rect
+    return Rig(
+        height=camera.height,
+        width=camera.width,
+        fx=camera.fx,
+        fy=camera.fx,
+        cx=camera.cx,
+        cy=camera.cy,
+        velo_to_cam=r_rect4 @ tr,
+        camera_x=(0.0, 0.5372, camera.cam2_x, camera.cam3_x),
+        r_rect=r_rect,
+        tr_velo_to_cam=tr,
+    )
+
+
+def odometry_rig(sequence: int) -> Rig:
+    """The rig of an odometry sequence: its raw date's cameras, rectified coordinates throughout
+    (``calib.txt``'s ``Tr`` maps the LiDAR into rectified camera 0)."""
+    base = kitti_rig(ODOMETRY_SEQUENCES[sequence][0])
+    velo = np.eye(4)
+    velo[:3] = np.vectorize(_written)(base.velo_to_cam[:3])
+    return dataclasses.replace(base, velo_to_cam=velo, r_rect=np.eye(3), tr_velo_to_cam=None)
+
+
+def stereo_date(index: int) -> str:
+    """The raw date (image size, calibration) given to KITTI 2015 image ``index``: a fixed mix in which
+    2011_09_26's 1242x375 is the most common, as in the real training set."""
+    dates = ("2011_09_26", "2011_09_26", "2011_09_28", "2011_09_26", "2011_09_29", "2011_09_30", "2011_10_03")
+    return dates[(index * 5 + 3) % len(dates)]
+
+
+def _resize_linear(image: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Bilinear ``align_corners=False`` resize of ``(h,w,c)`` float32 to ``(height,width,c)``."""
+
+    def weights(n_in: int, n_out: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x = np.clip((np.arange(n_out) + 0.5) * n_in / n_out - 0.5, 0.0, n_in - 1)
+        i0 = np.floor(x).astype(np.int64)
+        return i0, np.minimum(i0 + 1, n_in - 1), (x - i0).astype(np.float32)
+
+    if image.shape[:2] == (height, width):
+        return image
+    r0, r1, wr = weights(image.shape[0], height)
+    rows = image[r0] * (1 - wr)[:, None, None] + image[r1] * wr[:, None, None]
+    c0, c1, wc = weights(image.shape[1], width)
+    return rows[:, c0] * (1 - wc)[None, :, None] + rows[:, c1] * wc[None, :, None]
+
+
+def _resize_nearest(values: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Nearest resize (the source pixel holding each output pixel centre) of an ``(h,w)`` map."""
+    rows = np.minimum(
+        ((np.arange(height) + 0.5) * values.shape[0] / height).astype(np.int64), values.shape[0] - 1
+    )
+    cols = np.minimum(
+        ((np.arange(width) + 0.5) * values.shape[1] / width).astype(np.int64), values.shape[1] - 1
+    )
+    return values[rows[:, None], cols[None, :]]
+
+
+def _render_native(
+    world: World, pose0: np.ndarray, rig: Rig, render_scale: float, rng: np.random.Generator
+) -> _Frame:
+    """Both views at the rig's native size, rendered at ``render_scale`` of it and resized (bilinear for
+    the images, before the sensor noise so the noise is per native pixel; nearest for the depth)."""
+    render = rig.scaled(render_scale) if render_scale != 1.0 else rig
+    exposure = float(np.exp(rng.normal(0.0, 0.02)))
+    views = []
+    for cam in (2, 3):
+        rgb, depth = render_frame(world, pose0 @ rig.cam_to_cam0(cam), render, 1)
+        rgb = _resize_linear(rgb, rig.height, rig.width)
+        if render is not rig:
+            depth = _resize_nearest(depth, rig.height, rig.width)
+        views.append((_sensor(rgb, exposure * float(np.exp(rng.normal(0.0, 0.005))), rng), depth))
+    return _Frame(views[0][0], views[1][0], views[0][1], views[1][1])
+
+
+def _write_image(stem: Path, image: np.ndarray, image_ext: str) -> None:
+    if image_ext == "jpg":
+        write_rgb_jpeg(stem.with_name(f"{stem.name}.jpg"), image, quality=KITTI_JPEG_QUALITY, durable=False)
+    else:
+        write_rgb_png(_png(stem), image, durable=False)
+
+
+@dataclass(frozen=True)
+class _KittiJob:
+    """Frames of one raw drive / odometry sequence / KITTI 2015 image to render (picklable)."""
+
+    kind: str  # "raw" | "odometry" | "kitti_stereo"
+    folder: str  # raw drive folder, two-digit sequence, or "training"
+    length: int  # frames in the drive (the camera path), or the stereo index
+    frames: tuple[int, ...]  # frames to render (raw/odometry) or multi-view frames (stereo)
+    scans: tuple[int, ...]  # frames that also get a Velodyne scan
+    root: str
+    seed: int
+    image_ext: str
+    render_scale: float
+
+
+def _world_id(kind: str, folder: str) -> int:
+    """A stable stream id per drive, so a drive renders the same whatever else the world holds."""
+    return 4000 + zlib.crc32(f"{kind}:{folder}".encode()) % 1_000_000
+
+
+def _run_kitti_job(job: _KittiJob) -> int:
+    """Render and write one job's frames; returns the number of stereo frames rendered."""
+    root = Path(job.root)
+    wid = _world_id(job.kind, job.folder)
+    if job.kind == "kitti_stereo":
+        index = job.length
+        rig = kitti_rig(stereo_date(index))
+        world, poses = _make_drive(job.seed, wid + index, STEREO_MULTIVIEW[1] + 1)
+        stereo = StereoLayout(root)
+        for frame in job.frames:
+            rng = np.random.default_rng([job.seed, wid + index, frame, 2])
+            views = _render_native(world, poses[frame], rig, job.render_scale, rng)
+            _write_image(stereo.image_stem(job.folder, 2, index, frame), views.left, job.image_ext)
+            _write_image(stereo.image_stem(job.folder, 3, index, frame), views.right, job.image_ext)
+            if frame == STEREO_KEY_FRAME:
+                occ, noc = stereo_disparities(views.depth_left, views.depth_right, rig.fx, rig.baseline)
+                write_uint16_png(stereo.disparity(job.folder, index, occluded=True), occ, durable=False)
+                write_uint16_png(stereo.disparity(job.folder, index), noc, durable=False)
+        return len(job.frames)
+    if job.kind == "raw":
+        rig = kitti_rig(drive_date(job.folder))
+        layout_raw = RawLayout(root)
+    else:
+        rig = odometry_rig(int(job.folder))
+        layout_odo = OdometryLayout(root)
+    world, poses = _make_drive(job.seed, wid, job.length)
+    for frame in job.frames:
+        rng = np.random.default_rng([job.seed, wid, frame, 2])
+        views = _render_native(world, poses[frame], rig, job.render_scale, rng)
+        if job.kind == "raw":
+            for cam, image in ((2, views.left), (3, views.right)):
+                _write_image(layout_raw.image_stem(job.folder, cam, frame), image, job.image_ext)
+            if frame in job.scans:
+                scan = scan_lidar(
+                    world,
+                    poses[frame] @ rig.velo_to_cam,
+                    LIDAR_ELEVATIONS,
+                    KITTI_LIDAR_STEP,
+                    KITTI_LIDAR_FOV,
+                    LIDAR_RANGE,
+                )
+                write_velodyne(layout_raw.velodyne(job.folder, frame), scan, durable=False)
+        else:
+            for cam, image in ((2, views.left), (3, views.right)):
+                _write_image(layout_odo.image_stem(job.folder, cam, frame), image, job.image_ext)
+    return len(job.frames)
+
+
+@dataclass(frozen=True)
+class KittiWorldSpec:
+    """What :func:`generate_kitti` writes.
+
+    Attributes:
+        splits: split lists (``pkg://<name>`` for a shipped one, or a path) in any of the KITTI formats;
+            raw lines go to ``raw/``, odometry lines to ``odometry/``, KITTI 2015 lines to
+            ``kitti_stereo/``.
+        drives: keep the first ``drives`` drives (sequences) of each list in order of appearance
+            (``None``: all).
+        frames_per_drive: keep this many frames of each kept drive: evenly spaced over the frames the
+            list names, the first and last included (odometry: the first ones, consecutive, since the
+            pose evaluation slides over consecutive frames; KITTI 2015: the first images). ``None``: all.
+        neighbours: also render the ``t-1``/``t+1`` of every kept frame that exist in the real drive
+            (the drive's range is frame 0 to the largest frame any shipped list or ``splits`` names;
+            odometry: the sequence's real length; KITTI 2015: frames 00-20).
+        image_ext: ``png`` (as downloaded) or ``jpg`` (the common conversion, quality 92).
+        render_scale: render at this fraction of the native size and resize to it (native-size files
+            either way; < 1 trades image detail for speed; the geometry and LiDAR are unaffected).
+        seed: world seed.
+    """
+
+    splits: tuple[str, ...]
+    drives: int | None = None
+    frames_per_drive: int | None = None
+    neighbours: bool = True
+    image_ext: str = "png"
+    render_scale: float = 1.0
+    seed: int = 0
+
+    def validate(self) -> None:
+        if not self.splits:
+            raise ValueError("give at least one split list")
+        if self.image_ext not in ("png", "jpg"):
+            raise ValueError(f"image_ext must be 'png' or 'jpg', got {self.image_ext!r}")
+        if not 0.0 < self.render_scale <= 1.0:
+            raise ValueError(f"render_scale must lie in (0, 1], got {self.render_scale}")
+        for name in ("drives", "frames_per_drive"):
+            value = getattr(self, name)
+            if value is not None and value < 1:
+                raise ValueError(f"{name} must be >= 1 or None, got {value}")
+
+
+def _list_name(value: str) -> str:
+    """Where a split's filtered copy goes under ``<tree>/splits/``: the shipped name, or the file name."""
+    return value[len(PKG_PREFIX) :] if value.startswith(PKG_PREFIX) else Path(value).name
+
+
+def _evenly(values: list[int], count: int | None) -> list[int]:
+    """``count`` values of the sorted ``values``, evenly spaced, first and last included."""
+    if count is None or count >= len(values):
+        return values
+    if count == 1:
+        return values[:1]
+    picks = np.unique(np.round(np.linspace(0, len(values) - 1, count)).astype(np.int64))
+    return [values[i] for i in picks]
+
+
+@dataclass
+class _KittiPlan:
+    """Per tree (raw / odometry / kitti_stereo): frames to render per folder, scans, filtered lists."""
+
+    frames: dict[tuple[str, str], set[int]] = field(default_factory=dict)
+    scans: dict[tuple[str, str], set[int]] = field(default_factory=dict)
+    lengths: dict[tuple[str, str], int] = field(default_factory=dict)
+    lists: dict[str, tuple[str, list[str], int]] = field(default_factory=dict)  # name -> kind, lines, total
+
+
+def _drive_lengths(entries: dict[str, list[SplitEntry]]) -> dict[tuple[str, str], int]:
+    """Frames per drive as the shipped lists (and the given ones) know it: the largest frame named + 1."""
+    from undemon.kitti.splits import shipped_split, shipped_splits
+
+    last: dict[tuple[str, str], int] = {}
+    sources = [parse_split_file(shipped_split(name)) for name in shipped_splits()]
+    for group in [*sources, *entries.values()]:
+        for entry in group:
+            key = (entry.kind, entry.folder)
+            last[key] = max(last.get(key, 0), entry.frame)
+    return {key: frame + 1 for key, frame in last.items()}
+
+
+def _plan_kitti(spec: KittiWorldSpec) -> _KittiPlan:
+    """Which frames to render, which lines each filtered list keeps (no rendering, no writing)."""
+    parsed: dict[str, list[SplitEntry]] = {}
+    for value in spec.splits:
+        name = _list_name(value)
+        if name in parsed:
+            raise ValueError(f"two split lists would both be written as splits/{name}")
+        parsed[name] = parse_split_file(resolve_split_path(value, "."))
+    lengths = _drive_lengths(parsed)
+    plan = _KittiPlan()
+    for name, entries in parsed.items():
+        kinds = {e.kind for e in entries}
+        if len(kinds) != 1:
+            raise ValueError(f"{name} mixes entry kinds {sorted(kinds)}")
+        kind = entries[0].kind
+        by_folder: dict[str, list[int]] = {}
+        for entry in entries:
+            by_folder.setdefault(entry.folder, []).append(entry.frame)
+        kept: set[tuple[str, int]] = set()
+        for folder in list(by_folder)[: spec.drives]:
+            frames = sorted(set(by_folder[folder]))
+            if kind == "raw":
+                chosen = _evenly(frames, spec.frames_per_drive)
+            else:
+                chosen = frames[: spec.frames_per_drive]
+            kept.update((folder, f) for f in chosen)
+        lines = [e for e in entries if (e.folder, e.frame) in kept]
+        fmt = "monodepth" if kind == "kitti_stereo" else ("odometry" if kind == "odometry" else "monodepth2")
+        plan.lists[name] = (kind, [format_split_line(e, fmt) for e in lines], len(entries))
+        for entry in lines:
+            key = (kind, entry.folder)
+            if kind == "kitti_stereo":
+                key = (kind, f"{entry.folder}:{entry.frame}")
+                first, last = STEREO_MULTIVIEW
+                wanted = {STEREO_KEY_FRAME + o for o in ((-1, 0, 1) if spec.neighbours else (0, 1))}
+                plan.frames.setdefault(key, set()).update(f for f in wanted if first <= f <= last)
+                plan.lengths[key] = entry.frame
+                continue
+            if kind == "odometry":
+                length = ODOMETRY_SEQUENCES.get(int(entry.folder), ("", lengths[key]))[1]
+                length = max(length, lengths[key] + 1)  # the pair lists also read i + 1
+            else:
+                length = lengths[key]
+            plan.lengths[key] = length
+            # Odometry lines are pairs (i, i+1): i+1 is always read; raw needs t+1 only with neighbours.
+            offsets = (-1, 0, 1) if spec.neighbours else ((0, 1) if kind == "odometry" else (0,))
+            plan.frames.setdefault(key, set()).update(
+                entry.frame + o for o in offsets if 0 <= entry.frame + o < length
+            )
+            if kind == "raw":
+                plan.scans.setdefault(key, set()).add(entry.frame)
+    return plan
+
+
+def _write_kitti_metadata(tmp: Path, plan: _KittiPlan, spec: KittiWorldSpec) -> None:
+    """Calibrations, odometry poses/times, and the filtered split lists."""
+    raw = RawLayout(tmp / SUBTREES["raw"])
+    dates = sorted({drive_date(folder) for kind, folder in plan.frames if kind == "raw"})
+    for date in dates:
+        rig = kitti_rig(date)
+        write_calib_file(raw.cam_to_cam(date), cam_to_cam_entries(rig), durable=False)
+        write_calib_file(raw.velo_to_cam(date), velo_to_cam_entries(rig), durable=False)
+    odometry = OdometryLayout(tmp / SUBTREES["odometry"])
+    stereo = StereoLayout(tmp / SUBTREES["kitti_stereo"])
+    for (kind, folder), length in sorted(plan.lengths.items()):
+        if kind == "odometry":
+            seq = int(folder)
+            rig = odometry_rig(seq) if seq in ODOMETRY_SEQUENCES else kitti_rig("2011_09_30")
+            calib = [(f"P{c}", format_numbers(rig.P_rect(c).reshape(-1), ".12e")) for c in range(4)]
+            calib.append(("Tr", format_numbers(rig.velo_to_cam[:3].reshape(-1), ".12e")))
+            write_calib_file(odometry.calib(folder), calib, durable=False)
+            wid = _world_id(kind, folder)
+            rng = np.random.default_rng([spec.seed, wid, 3])
+            steps = 1.0 / FRAME_RATE + rng.uniform(-0.003, 0.003, length - 1)
+            write_times(odometry.times(folder), np.concatenate([[0.0], np.cumsum(steps)]), durable=False)
+            _, poses = _make_drive(spec.seed, wid, length)
+            write_poses(odometry.poses(folder), np.linalg.inv(poses[0]) @ poses, durable=False)
+        elif kind == "kitti_stereo":
+            index = length
+            write_calib_file(
+                stereo.calib(folder.split(":")[0], index),
+                cam_to_cam_entries(kitti_rig(stereo_date(index))),
+                durable=False,
+            )
+    for name, (kind, lines, _) in plan.lists.items():
+        tree = tmp / SUBTREES[kind]
+        write_split_file(tree / "splits" / name, lines, durable=False)
+
+
+def _kitti_jobs(plan: _KittiPlan, tmp: Path, spec: KittiWorldSpec, chunk: int) -> list[_KittiJob]:
+    jobs = []
+    for (kind, folder), frames in sorted(plan.frames.items()):
+        root = str(tmp / SUBTREES[kind])
+        ordered = sorted(frames)
+        scans = tuple(sorted(plan.scans.get((kind, folder), ())))
+        name = folder.split(":")[0] if kind == "kitti_stereo" else folder
+        for start in range(0, len(ordered), chunk):
+            jobs.append(
+                _KittiJob(
+                    kind,
+                    name,
+                    plan.lengths[(kind, folder)],
+                    tuple(ordered[start : start + chunk]),
+                    scans,
+                    root,
+                    spec.seed,
+                    spec.image_ext,
+                    spec.render_scale,
+                )
+            )
+    return jobs
+
+
+def _kitti_spec_dict(spec: KittiWorldSpec) -> dict:
+    return {**asdict(spec), "splits": list(spec.splits)}
+
+
+def generate_kitti(root: str | Path, spec: KittiWorldSpec, workers: int = 1) -> dict:
+    """Write a KITTI-shaped world for ``spec`` under ``root`` (unless it is there); returns its manifest.
+
+    ``root/raw`` is a KITTI raw tree (the lists' date and drive folders, per-date calibration like the
+    real one, every kept frame at its date's native size plus the neighbours that exist in the real
+    drive, a Velodyne scan per kept frame), ``root/odometry`` an odometry tree (``sequences/XX`` at the
+    sequence's size, ``poses/XX.txt`` and ``times.txt`` for every frame of the real sequence, images for
+    the kept ones), ``root/kitti_stereo`` a KITTI 2015 ``training/`` tree (images, ``disp_noc_0``,
+    ``disp_occ_0``, ``calib_cam_to_cam``). Each tree has ``splits/<name>``: the copy of each given list
+    with exactly the lines it covers. ``manifest.json`` (written last) records the spec, counts and the
+    generation time per frame. Idempotent and atomic like :func:`generate`.
+    """
+    spec.validate()
+    root = Path(root)
+    manifest_path = root / "manifest.json"
+    if manifest_path.exists():
+        manifest = read_manifest(root)
+        if manifest.get("kind") != "kitti" or manifest.get("spec") != _kitti_spec_dict(spec):
+            raise DataError(
+                manifest_path,
+                "holds another world (a different preset or KITTI-shaped spec); use another output folder"
+                " or delete this one",
+            )
+        return manifest
+    if root.exists() and any(root.iterdir()):
+        raise DataError(root, "exists, is not empty and has no manifest.json; refusing to write into it")
+    started, cpu_started = time.perf_counter(), _cpu_seconds()
+    plan = _plan_kitti(spec)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    tmp = root.parent / f".{root.name}.partial-{secrets.token_hex(6)}"
+    tmp.mkdir()
+    try:
+        jobs = _kitti_jobs(plan, tmp, spec, chunk=8)
+        if workers > 1:
+            with multiprocessing.get_context("spawn").Pool(workers) as pool:
+                rendered = sum(pool.imap_unordered(_run_kitti_job, jobs))
+        else:
+            rendered = sum(_run_kitti_job(job) for job in jobs)
+        _write_kitti_metadata(tmp, plan, spec)
+        seconds, cpu = time.perf_counter() - started, _cpu_seconds() - cpu_started
+        manifest = {
+            "format_version": KITTI_FORMAT_VERSION,
+            "generator": "undemon.data.synthetic.generate_kitti",
+            "kind": "kitti",
+            "complete": True,
+            "spec": _kitti_spec_dict(spec),
+            "splits": {
+                name: {"tree": SUBTREES[kind], "path": f"splits/{name}", "lines": len(lines), "of": total}
+                for name, (kind, lines, total) in plan.lists.items()
+            },
+            "counts": {
+                "stereo_frames_rendered": rendered,
+                "velodyne_scans": sum(len(v) for v in plan.scans.values()),
+                "drives": sorted(
+                    {f"{kind}:{folder}" for kind, folder in plan.frames if kind != "kitti_stereo"}
+                ),
+            },
+            "size": _tree_size(tmp),
+            "generation_seconds": round(seconds, 2),
+            "generation_cpu_seconds": round(cpu, 2),
+            "seconds_per_frame": round(seconds / max(rendered, 1), 4),
+            "cpu_seconds_per_frame": round(cpu / max(rendered, 1), 4),
+            "workers": workers,
+        }
+        write_text(tmp / "manifest.json", json.dumps(manifest, indent=2) + "\n", durable=False)
+        if root.exists():
+            root.rmdir()
+        os.rename(tmp, root)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return manifest
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and its reaped children (the render pool's workers)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime

@@ -35,9 +35,9 @@ from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_
 from PIL import Image, ImageDraw
 from torch import Tensor
 
-from undemon.kitti.frames import source_offsets, target_position
 from undemon.eval.metrics import PerImageMetric
 from undemon.io import atomic_open, atomic_write_text
+from undemon.kitti.frames import source_offsets, target_position
 from undemon.report import POSE_METRIC_NAMES
 
 ArrayLike = Tensor | np.ndarray

@@ -11,15 +11,16 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-import torch
 from PIL import Image, UnidentifiedImageError
-from torch import Tensor
 
 from undemon.errors import DataError
 from undemon.io import atomic_open, atomic_write_bytes, atomic_write_text
+
+if TYPE_CHECKING:  # torch is imported where a tensor is made: the split and tree tools start without it
+    from torch import Tensor
 
 ImageExt = Literal["png", "jpg", "auto"]
 IMAGE_EXTS: tuple[str, ...] = ("png", "jpg")
@@ -129,6 +130,8 @@ def image_to_tensor(img: Image.Image, size: tuple[int, int] | None = None) -> Te
     """
     if size is not None and (img.height, img.width) != tuple(size):
         img = img.resize((size[1], size[0]), Image.Resampling.BOX)
+    import torch
+
     array = np.asarray(img, dtype=np.float32) / 255.0
     return torch.from_numpy(array).permute(2, 0, 1).contiguous()
 

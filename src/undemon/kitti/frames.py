@@ -95,7 +95,9 @@ def snippet_sources(frame: int, offsets: Sequence[int], frame_range: FrameRange)
         ValueError: the target ``frame`` itself lies outside ``frame_range`` (the caller names the file).
     """
     if frame not in frame_range:
-        raise ValueError(f"frame {frame} lies outside the frame range {frame_range.first}..{frame_range.last}")
+        raise ValueError(
+            f"frame {frame} lies outside the frame range {frame_range.first}..{frame_range.last}"
+        )
     frames, valid = [], []
     for offset in offsets:
         source = frame + offset

@@ -66,10 +66,18 @@ class RawLayout:
         return self.root / folder / f"image_0{cam}" / "data"
 
     def image_stem(self, folder: str, cam: int, frame: int) -> Path:
-        return self.image_dir(folder, cam) / f"{frame:010d}"
+        return self.image_dir(folder, cam) / self.frame_name(frame)
+
+    @staticmethod
+    def frame_name(frame: int) -> str:
+        """The file name of a frame without extension (images and scans): ``%010d``."""
+        return f"{frame:010d}"
+
+    def velodyne_dir(self, folder: str) -> Path:
+        return self.root / folder / "velodyne_points" / "data"
 
     def velodyne(self, folder: str, frame: int) -> Path:
-        return self.root / folder / "velodyne_points" / "data" / f"{frame:010d}.bin"
+        return self.velodyne_dir(folder) / f"{self.frame_name(frame)}.bin"
 
     def dense_depth(self, folder: str, cam: int, frame: int) -> Path:
         return self.root / folder / "proj_depth" / "groundtruth" / f"image_0{cam}" / f"{frame:010d}.png"
@@ -84,9 +92,17 @@ class StereoLayout:
     def __post_init__(self) -> None:
         object.__setattr__(self, "root", Path(self.root))
 
+    def image_dir(self, folder: str, cam: int) -> Path:
+        return self.root / folder / f"image_{cam}"
+
+    @staticmethod
+    def frame_name(index: int, frame: int = STEREO_KEY_FRAME) -> str:
+        """``<index:06d>_<frame:02d>``: image ``index``, frame ``frame`` of its multi-view sequence."""
+        return f"{index:06d}_{frame:02d}"
+
     def image_stem(self, folder: str, cam: int, index: int, frame: int = STEREO_KEY_FRAME) -> Path:
         """``<folder>/image_<cam>/<index:06d>_<frame:02d>`` (frame 10 is the annotated one)."""
-        return self.root / folder / f"image_{cam}" / f"{index:06d}_{frame:02d}"
+        return self.image_dir(folder, cam) / self.frame_name(index, frame)
 
     def disparity(self, folder: str, index: int, occluded: bool = False) -> Path:
         """Ground-truth disparity: ``disp_noc_0`` (pixels visible in both views) or ``disp_occ_0``."""
@@ -109,8 +125,16 @@ class OdometryLayout:
     def sequence_dir(self, sequence: str) -> Path:
         return self.root / "sequences" / sequence
 
+    def image_dir(self, sequence: str, cam: int) -> Path:
+        return self.sequence_dir(sequence) / f"image_{cam}"
+
+    @staticmethod
+    def frame_name(frame: int) -> str:
+        """The file name of a frame without extension: ``%06d``."""
+        return f"{frame:06d}"
+
     def image_stem(self, sequence: str, cam: int, frame: int) -> Path:
-        return self.sequence_dir(sequence) / f"image_{cam}" / f"{frame:06d}"
+        return self.image_dir(sequence, cam) / self.frame_name(frame)
 
     def calib(self, sequence: str) -> Path:
         return self.sequence_dir(sequence) / ODOMETRY_CALIB
