@@ -49,3 +49,26 @@ def tiny_dataset_copy(tiny_dataset: Path, tmp_path: Path) -> Path:
     dst = tmp_path / "tiny"
     shutil.copytree(tiny_dataset, dst)
     return dst
+
+
+#: The shipped lists the KITTI-shaped test world covers (a few frames of each).
+KITTI_WORLD_SPLITS = (
+    "pkg://eigen_full/train_files.txt",
+    "pkg://eigen_full/val_files.txt",
+    "pkg://eigen/test_files.txt",
+    "pkg://odometry/test_files_09.txt",
+    "pkg://kitti_stereo/test_files.txt",
+)
+
+
+@pytest.fixture(scope="session")
+def kitti_world(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A KITTI-shaped world (undemon.data.synthetic.generate_kitti) covering the first drive of each
+    shipped list, 2 frames per drive (the drive's first and last listed frames for raw lists: drive ends),
+    3 odometry frames, 2 KITTI 2015 images; native sizes, rendered at 1/5 of them for speed. Read-only."""
+    from undemon.data.synthetic import KittiWorldSpec, generate_kitti
+
+    root = tmp_path_factory.mktemp("kitti") / "world"
+    spec = KittiWorldSpec(splits=KITTI_WORLD_SPLITS, drives=1, frames_per_drive=2, render_scale=0.2)
+    generate_kitti(root, spec, workers=1)
+    return root

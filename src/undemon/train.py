@@ -357,6 +357,16 @@ def _trained_steps(trainer: Trainer, last: Path) -> int:
     return int(trainer.global_step)
 
 
+def _final_weights(trainer: Trainer, last: Path, steps: int) -> str:
+    """What the in-memory final weights are: ``last.ckpt``'s path when it was written at the final step
+    (the same weights), else ``"final weights (step N)"``."""
+    if last.is_file() and trainer.is_global_zero:
+        saved = torch.load(last, map_location="cpu", weights_only=True, mmap=True)["global_step"]
+        if int(saved) == steps:
+            return str(last)
+    return f"final weights (step {steps})"
+
+
 def _checkpoint_callback(trainer: Trainer) -> ModelCheckpoint | None:
     return trainer.checkpoint_callback if isinstance(trainer.checkpoint_callback, ModelCheckpoint) else None
 
@@ -411,6 +421,9 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         "data_seconds": round(data_seconds, 2),
         "fit_seconds": round(fit_seconds, 2),
         "val": val,
+        # Which weights the test row is of: test_ckpt (best|last) as asked, tested_ckpt the file (or the
+        # in-memory final weights when no checkpoint file holds them).
+        "test_ckpt": cfg.test_ckpt,
         "tested_ckpt": None,
         "best_ckpt": best,
         "last_ckpt": str(last) if last.is_file() else None,
@@ -420,7 +433,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     }
     if cfg.test:
         ckpt_path = best if cfg.test_ckpt == "best" and best else None
-        result["tested_ckpt"] = ckpt_path or "final weights"
+        result["tested_ckpt"] = ckpt_path or _final_weights(trainer, last, result["steps"])
         trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
         result["test"] = _stage_metrics(trainer.callback_metrics, "test")
         # The train-set-mean row is a depth baseline: odometry data has no depth to average.

@@ -848,6 +848,12 @@ def _world_id(kind: str, folder: str) -> int:
     return 4000 + zlib.crc32(f"{kind}:{folder}".encode()) % 1_000_000
 
 
+def kitti_drive_world(seed: int, kind: str, folder: str, length: int) -> tuple[World, np.ndarray]:
+    """World and camera-0 poses ``T_world_cam0`` (length,4,4) behind a KITTI-shaped drive (``kind`` raw
+    or odometry; ``length`` = the manifest's ``drive_lengths`` entry), to re-render a frame."""
+    return _make_drive(seed, _world_id(kind, folder), length)
+
+
 def _run_kitti_job(job: _KittiJob) -> int:
     """Render and write one job's frames; returns the number of stereo frames rendered."""
     root = Path(job.root)
@@ -1150,6 +1156,11 @@ def generate_kitti(root: str | Path, spec: KittiWorldSpec, workers: int = 1) -> 
                 "drives": sorted(
                     {f"{kind}:{folder}" for kind, folder in plan.frames if kind != "kitti_stereo"}
                 ),
+            },
+            "drive_lengths": {
+                f"{kind}:{folder}": length
+                for (kind, folder), length in sorted(plan.lengths.items())
+                if kind != "kitti_stereo"
             },
             "size": _tree_size(tmp),
             "generation_seconds": round(seconds, 2),
