@@ -9,7 +9,7 @@ recipe's 64x128 batch 8 and the paper's 256x512 batch 4):
   ``augment`` (what ``on_after_batch_transfer`` runs on the CPU). The first batch (worker start-up) is
   not timed. ``loader_only_samples_per_s`` is the same without augmentation.
 * ``epoch2``: the same for a second epoch over the persistent workers, and ``cached_decode``: the second
-  epoch with the prototype of decoded-image caching (``undemon.data.datasets.read_image`` wrapped in a
+  epoch with the prototype of decoded-image caching (``undemon.data.datasets.decode_rgb`` wrapped in a
   per-worker LRU cache, so each PNG is decoded once per worker instead of once per use: a frame is the
   target of one sample and a temporal source of two others). Its samples are checked to be identical.
 * ``loader_over_step_rate`` (computed by ``run_all.py``, or here with ``--step-rate``): the loader's
@@ -75,11 +75,11 @@ def loader_case(
     torch.manual_seed(0)
     extra = [f"data.num_workers={num_workers}"] if num_workers is not None else []
     data_cfg, _, _ = bench_train.data_config(preset, height, width, batch_size, extra=extra)
-    original_read_image = kitti.read_image
+    original_read_image = kitti.decode_rgb
     if cached_decode:
         # Workers are forked from this process, so they inherit the wrapped function; each fills its own
         # cache. maxsize bounds the memory: 4096 decoded 128x416 images are ~650 MB per worker.
-        kitti.read_image = functools.lru_cache(maxsize=4096)(original_read_image)
+        kitti.decode_rgb = functools.lru_cache(maxsize=4096)(original_read_image)
     dm = KittiDataModule(data_cfg)
     dm.setup("fit")
     dataset = dm.datasets["train"]
@@ -103,7 +103,7 @@ def loader_case(
     if cached_decode:
         # The cache must not change a sample: compare one sample decoded with and without it.
         cached = dataset[0]
-        kitti.read_image = original_read_image
+        kitti.decode_rgb = original_read_image
         plain = dataset[0]
         result["identical_samples"] = all(
             torch.equal(cached[k], plain[k]) for k in ("left", "right", "sources", "sources_right")

@@ -629,3 +629,49 @@ def test_kitti_stereo_dataset_gt(tmp_path: Path) -> None:
 def test_collate_rejects_mismatched_samples() -> None:
     with pytest.raises(ValueError, match="different keys"):
         collate([{"a": torch.zeros(1)}, {"b": torch.zeros(1)}])
+
+
+@pytest.mark.parametrize(
+    ("mode", "suffix"), [("RGB", ".png"), ("RGBA", ".png"), ("L", ".png"), ("RGB", ".jpg"), ("L", ".jpg")]
+)
+def test_fast_decode_gives_pils_pixels_and_tensors(tmp_path: Path, mode: str, suffix: str) -> None:
+    from undemon.kitti import files
+
+    rng = np.random.default_rng(0)
+    pixels = rng.integers(0, 256, (40, 124, {"RGB": 3, "RGBA": 4, "L": 1}[mode]), dtype=np.uint8)
+    path = tmp_path / f"x{suffix}"
+    Image.fromarray(pixels.squeeze(-1) if mode == "L" else pixels, mode).save(path, quality=92)
+    pil = np.asarray(files.read_image(path))
+    fast = files.decode_rgb(path)
+    assert fast.dtype == np.uint8 and fast.shape == (40, 124, 3)
+    np.testing.assert_array_equal(fast, pil)
+    np.testing.assert_array_equal(files.decode_rgb(path, fast=False), pil)
+    for size in (None, (32, 64)):
+        torch.testing.assert_close(
+            files.rgb_to_tensor(fast, size),
+            files.image_to_tensor(files.read_image(path), size),
+            rtol=0,
+            atol=0,
+        )
+
+
+def test_fast_decode_is_used_when_installed() -> None:
+    from undemon.kitti import files
+
+    pytest.importorskip("simplejpeg")
+    pytest.importorskip("pyspng")
+    assert set(files._FAST) == {"jpg", "png"}
+
+
+@pytest.mark.parametrize("suffix", [".png", ".jpg"])
+def test_fast_decode_of_a_truncated_file_is_pils_error(tmp_path: Path, suffix: str) -> None:
+    from undemon.kitti import files
+
+    path = tmp_path / f"x{suffix}"
+    Image.fromarray(frame_image(1)).save(path, quality=92)
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(DataError, match="corrupt or truncated image") as err:
+        files.decode_rgb(path)
+    assert err.value.path == str(path)
+    with pytest.raises(DataError, match="image not found"):
+        files.decode_rgb(tmp_path / f"missing{suffix}")

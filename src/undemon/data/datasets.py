@@ -43,12 +43,12 @@ from undemon.errors import DataError
 from undemon.kitti.calib import RawCalib, load_cam_to_cam_calib, load_odometry_calib, load_raw_calib
 from undemon.kitti.files import (
     ImageExt,
-    image_to_tensor,
-    read_image,
+    decode_rgb,
     read_image_size,
     read_poses,
     read_uint16_png,
     resolve_image,
+    rgb_to_tensor,
 )
 from undemon.kitti.frames import (
     FrameRange,
@@ -340,9 +340,9 @@ class KittiDataset(Dataset, ABC):
     def _load_view(self, path: Path, native: tuple[int, int], mirror: bool) -> Tensor:
         cached = self._image_cache.get(path)
         if cached is None:
-            img = read_image(path)
-            image_size = (img.height, img.width)
-            tensor = image_to_tensor(img, self.size)
+            pixels = decode_rgb(path)
+            image_size = (pixels.shape[0], pixels.shape[1])
+            tensor = rgb_to_tensor(pixels, self.size)
             self._image_cache.put(path, image_size, tensor)
         else:
             image_size, tensor = cached

@@ -122,6 +122,69 @@ def read_image(path: str | Path) -> Image.Image:
     return img.convert("RGB") if img.mode != "RGB" else img
 
 
+def _fast_decoders() -> dict[str, object]:
+    """The optional decoders (``pip install undemon[fastdecode]``) that are installed, by extension."""
+    found: dict[str, object] = {}
+    try:
+        import simplejpeg
+
+        found["jpg"] = simplejpeg
+    except ImportError:
+        pass
+    try:
+        import pyspng
+
+        found["png"] = pyspng
+    except ImportError:
+        pass
+    return found
+
+
+_FAST = _fast_decoders()
+
+
+def decode_rgb(path: str | Path, fast: bool = True) -> np.ndarray:
+    """``H,W,3`` uint8 RGB pixels of a PNG or JPEG (grayscale replicated, alpha dropped).
+
+    With ``fast`` and the ``fastdecode`` extra installed, JPEGs are decoded by libjpeg-turbo through
+    ``simplejpeg`` and PNGs by libspng through ``pyspng``: the same pixels as PIL (tested), in a fraction of
+    the time. Anything they do not handle (another bit depth, a corrupt file) goes through PIL, which
+    raises the DataError naming the file.
+    """
+    path = Path(path)
+    ext = path.suffix.lower().lstrip(".").replace("jpeg", "jpg")
+    decoder = _FAST.get(ext) if fast else None
+    if decoder is not None:
+        try:
+            data = path.read_bytes()
+            if ext == "jpg":
+                array = decoder.decode_jpeg(data, colorspace="RGB")  # type: ignore[attr-defined]
+            else:
+                array = decoder.load(data)  # type: ignore[attr-defined]
+        except FileNotFoundError:
+            raise DataError(path, "image not found") from None
+        except Exception:  # whatever the library raises, PIL then names the problem
+            array = None
+        if array is not None and array.dtype == np.uint8:
+            if array.ndim == 2:
+                return np.repeat(array[..., None], 3, axis=2)
+            if array.ndim == 3 and array.shape[2] in (3, 4):
+                return np.ascontiguousarray(array[..., :3])
+    return np.asarray(read_image(path))
+
+
+def rgb_to_tensor(array: np.ndarray, size: tuple[int, int] | None = None) -> Tensor:
+    """``H,W,3`` uint8 -> ``3,h,w`` float32 in [0, 1] at ``size = (h, w)`` (PIL's BOX filter, see
+    :func:`image_to_tensor`); the values are ``uint8 / 255`` in float32, as :func:`image_to_tensor`'s."""
+    import torch
+
+    if size is not None and array.shape[:2] != tuple(size):
+        array = np.asarray(Image.fromarray(array).resize((size[1], size[0]), Image.Resampling.BOX))
+    # uint8 -> float in one pass over the small type, then one division (the same float32 rounding as
+    # numpy's float32 / 255.0).
+    return torch.from_numpy(np.ascontiguousarray(array)).permute(2, 0, 1).contiguous().float().div_(255.0)
+
+
 def image_to_tensor(img: Image.Image, size: tuple[int, int] | None = None) -> Tensor:
     """``3,H,W`` float32 in [0, 1], resized to ``size = (H, W)`` with PIL's BOX (area) filter.
 
