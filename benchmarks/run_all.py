@@ -7,8 +7,9 @@
 
 Topics: ``nets`` (FLOPs, params, matmul peak, DispNet inference variants), ``train`` (full step vs bare
 nets, loss prototypes), ``loader`` (DataLoader throughput vs the step rate), ``eval`` (Eigen GT
-generation + metrics). ``--only`` merges the new sections into the existing results file, so topics can
-be re-measured one at a time; the headline keys are recomputed from whatever sections the file holds.
+generation + metrics), ``kitti`` (decode and loader workers at KITTI's 375x1242, the KITTI-shaped world,
+eval.py over all 697 Eigen lines; ``bench_kitti.py``). ``--only`` merges the new sections into the
+existing results file, so topics can be re-measured one at a time; the headline keys are recomputed from whatever sections the file holds.
 
 Headline keys (the issue's four figures, with its targets on 2 CPU cores):
 
@@ -34,11 +35,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_common as bc
 import bench_eval
+import bench_kitti
 import bench_loader
 import bench_nets
 import bench_train
 
-TOPICS = ("nets", "train", "loader", "eval")
+TOPICS = ("nets", "train", "loader", "eval", "kitti")
 #: (key, target, direction): the figure must be >= target ("min") or <= target ("max").
 TARGETS: tuple[tuple[str, float, str], ...] = (
     ("dispnet_matmul_fraction", 0.70, "min"),
@@ -307,7 +309,13 @@ def main() -> None:
     machine = bc.machine_info()
     results["machine"] = machine
     results.setdefault("commands", {})
-    modules = {"nets": bench_nets, "train": bench_train, "loader": bench_loader, "eval": bench_eval}
+    modules = {
+        "nets": bench_nets,
+        "train": bench_train,
+        "loader": bench_loader,
+        "eval": bench_eval,
+        "kitti": bench_kitti,
+    }
     for topic in TOPICS:
         if topic not in topics:
             continue
