@@ -9,7 +9,8 @@ Topics: ``nets`` (FLOPs, params, matmul peak, DispNet inference variants), ``tra
 nets, loss prototypes), ``loader`` (DataLoader throughput vs the step rate), ``eval`` (Eigen GT
 generation + metrics), ``kitti`` (decode and loader workers at KITTI's 375x1242, the KITTI-shaped world,
 eval.py over all 697 Eigen lines; ``bench_kitti.py``). ``--only`` merges the new sections into the
-existing results file, so topics can be re-measured one at a time; the headline keys are recomputed from whatever sections the file holds.
+existing results file, so topics can be re-measured one at a time; the headline keys are recomputed
+from whatever sections the file holds.
 
 Headline keys (the issue's four figures, with its targets on 2 CPU cores):
 
