@@ -61,6 +61,7 @@ def test_raw_mode_batches_match_the_design(tiny_dataset: Path) -> None:
         "right": (2, 3, H, W),
         "sources": (2, 2, 3, H, W),
         "sources_right": (2, 2, 3, H, W),
+        "source_valid": (2, 2),
         "K": (2, 3, 3),
         "baseline": (2,),
         "index": (2,),
@@ -247,11 +248,27 @@ def test_malformed_split_line(tiny_dataset_copy: Path) -> None:
         module(tiny_dataset_copy).setup("fit")
 
 
-def test_unlisted_neighbour_is_an_error_not_a_skip(tiny_dataset: Path, tmp_path: Path) -> None:
+def test_drive_ends_are_kept_and_a_missing_neighbour_is_an_error_not_a_skip(
+    tiny_dataset_copy: Path, tmp_path: Path
+) -> None:
     split = tmp_path / "test.txt"
-    split.write_text((tiny_dataset / "raw/splits/test_files.txt").read_text())  # frames 0..4 of one drive
-    with pytest.raises(DataError, match=re.escape(f"{split}:1: temporal neighbour t-1")):
-        module(tiny_dataset, test_split=str(split), test_num_frames=3).setup("test")
+    split.write_text(
+        (tiny_dataset_copy / "raw/splits/test_files.txt").read_text()
+    )  # frames 0..3 of one drive
+    dm = module(tiny_dataset_copy, test_split=str(split), test_num_frames=3)
+    dm.setup("test")
+    test = dm.datasets["test"]
+    # Frame 0 has no t-1 and frame 3 no t+1: both lines stay, the missing neighbour flagged.
+    assert len(test) == 4 and test.boundary_samples == 2
+    assert test[0]["source_valid"].tolist() == [False, True]
+    assert test[3]["source_valid"].tolist() == [True, False]
+    # A neighbour inside the drive's range that is not on disk is an error naming the file and line.
+    drive = parse_split_file(split)[0].folder
+    missing = tiny_dataset_copy / "raw" / drive / "image_02/data/0000000002.png"
+    missing.unlink()
+    with pytest.raises(DataError, match=re.escape(f"{split}:2: temporal neighbour t+1")) as err:
+        module(tiny_dataset_copy, test_split=str(split), test_num_frames=3).setup("test")
+    assert str(missing) in str(err.value)
 
 
 @pytest.mark.parametrize(
@@ -419,8 +436,8 @@ def test_image_cache_gives_the_same_samples_and_decodes_each_image_once(
     args = (tiny_dataset / "raw", split, 64, 128, 3)
     plain, cached = kitti.KittiRawDataset(*args), kitti.KittiRawDataset(*args, cache_mb=64)
     reads: list[Path] = []
-    real_read = kitti.read_image
-    monkeypatch.setattr(kitti, "read_image", lambda path: reads.append(Path(path)) or real_read(path))
+    real_read = kitti.decode_rgb
+    monkeypatch.setattr(kitti, "decode_rgb", lambda path: reads.append(Path(path)) or real_read(path))
     for _ in range(2):  # the second epoch decodes nothing
         for i in range(len(cached)):
             a, b = plain[i], cached[i]
