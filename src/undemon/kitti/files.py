@@ -180,9 +180,11 @@ def rgb_to_tensor(array: np.ndarray, size: tuple[int, int] | None = None) -> Ten
 
     if size is not None and array.shape[:2] != tuple(size):
         array = np.asarray(Image.fromarray(array).resize((size[1], size[0]), Image.Resampling.BOX))
-    # uint8 -> float in one pass over the small type, then one division (the same float32 rounding as
-    # numpy's float32 / 255.0).
-    return torch.from_numpy(np.ascontiguousarray(array)).permute(2, 0, 1).contiguous().float().div_(255.0)
+    # The channel-first copy is made on the uint8 array (a quarter of the bytes, and writable, which
+    # torch.from_numpy wants), then one conversion and one division: the float32 rounding of numpy's
+    # float32 / 255.0.
+    chw = np.ascontiguousarray(array.transpose(2, 0, 1))
+    return torch.from_numpy(chw).float().div_(255.0)
 
 
 def image_to_tensor(img: Image.Image, size: tuple[int, int] | None = None) -> Tensor:
