@@ -50,6 +50,14 @@ off the pixel centre it is rounded to, which on the road costs ~0.6 % abs rel at
 that at 256 x 832. Train/val frames: every interior frame of a train drive, every ``val_every``-th one
 to val.
 
+The KITTI-shaped world (:func:`generate_kitti`, ``undemon-kitti world``) renders the same scenes in the
+real layout of given split lists instead: their date and drive names, the frames they name and the
+neighbours that exist in the real drive, each date's native size (1242x375 2011_09_26, 1224x370 09_28,
+1238x374 09_29, 1226x370 09_30, 1241x376 10_03) with a calibration close to the real one
+(:data:`KITTI_DATES`, a non-identity ``R_rect_00``), a full-revolution Velodyne scan per listed frame,
+PNG or JPEG, odometry sequences at their real lengths and sizes, KITTI 2015 images with their multi-view
+neighbours, and a filtered copy of each list (docs/kitti.md).
+
 Everything is deterministic for a seed: each drive, scene and frame draws from its own
 ``numpy.random.Generator`` seeded with ``(seed, world id, frame)``, so a process pool renders the same
 bytes as a single process.
@@ -730,7 +738,7 @@ STEREO_MULTIVIEW = (0, 20)
 KITTI_LIDAR_STEP, KITTI_LIDAR_FOV = 0.2, 360.0
 #: The JPEG quality of the usual KITTI conversion (monodepth2's README: ImageMagick ``-quality 92``).
 KITTI_JPEG_QUALITY = 92
-#: 3: the KITTI-shaped world (``kind: kitti``) appeared.
+#: Format of the KITTI-shaped world's manifest (``kind: kitti``).
 KITTI_FORMAT_VERSION = 1
 
 
