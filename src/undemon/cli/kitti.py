@@ -197,7 +197,7 @@ def _world(args: argparse.Namespace) -> int:
     print(
         f"{args.out}: {manifest['counts']['stereo_frames_rendered']} stereo frames in "
         f"{manifest['generation_seconds']:.1f} s ({manifest['seconds_per_frame']:.2f} s and "
-        f"{manifest['cpu_seconds_per_frame']:.2f} CPU-s per frame, {manifest['workers']} workers)"
+        f"{manifest['cpu_seconds_per_frame']:.2f} CPU-s per frame, render processes: {manifest['workers']})"
     )
     for info in manifest["splits"].values():
         print(f"  {info['tree']}/{info['path']}: {info['lines']} of {info['of']} lines")
