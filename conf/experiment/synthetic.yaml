@@ -23,7 +23,6 @@ model:
   init_disp: 0.03  # disparity starts at 0.03 of the width instead of 0.15, near the world's disparities
   loss:
     mask_out_of_view: true  # L1ap leaves out pixels whose match falls outside the other view
-    l3ap: all_sources_masked  # t-1 and t+1, masked, not the paper's t+1 alone: better here (results.md §6)
   optim:
     lr: 1.0e-3     # 1e-3 instead of 1e-4: at 1e-4 the disparity hardly moves in a few hundred steps
     fused: true    # fused Adam: the same update in one kernel, faster on the CPU
