@@ -33,7 +33,7 @@ CPU = (
     "trainer.num_sanity_val_steps=0",
     "trainer.log_every_n_steps=1",
     "trainer.enable_progress_bar=false",
-    "callbacks.rich_progress_bar=null",
+    "callbacks.progress_bar=null",
     "callbacks.image_grids=null",
 )
 
