@@ -145,6 +145,7 @@ def test_eval_stops_with_one_line_naming_the_file(tiny_dataset: Path, tmp_path: 
             sys.executable,
             str(REPO_ROOT / "eval.py"),
             f"ckpt_path={ckpt}",
+            "data=synthetic",  # the checkpoint is hand-made and records no data
             f"data.root={root}",
             "data.synthetic.preset=tiny",
             f"paths.data_dir={root.parent / 'cache'}",

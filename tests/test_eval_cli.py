@@ -233,6 +233,7 @@ def test_eval_cli_writes_the_results(
     done = run_eval(
         repo_root,
         f"ckpt_path={checkpoint}",
+        "data=synthetic",  # the hand-made checkpoint records no data
         f"data.root={tiny_dataset}",
         "data.synthetic.preset=tiny",
         f"paths.data_dir={tmp_path / 'data'}",
