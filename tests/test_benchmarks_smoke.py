@@ -7,6 +7,7 @@ each script runs, fills the keys ``results.json`` promises and prints its tables
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -47,7 +48,11 @@ def test_run_all_quick_writes_every_headline_key(
     results = json.loads(out.read_text())
     for key in HEADLINE_KEYS:
         assert isinstance(results[key], float), key
-        assert results["targets"][key]["met"] in (True, False)
+        # "met" is the headline figure held against the target the entry states.
+        target = results["targets"][key]
+        op, bound = target["target"].split()
+        assert target["value"] == results[key]
+        assert target["met"] is (results[key] >= float(bound) if op == ">=" else results[key] <= float(bound))
     assert set(results["nets"]["nets"]) == {"dispnet", "disnet", "posenet"}
     assert results["nets"]["nets"]["dispnet"]["params"] == 8_003_016
     assert "error" not in results["train"]["cases"]["d_dis_p@64x128b2"]
@@ -60,7 +65,7 @@ def test_run_all_quick_writes_every_headline_key(
     assert proto["alternatives"]["warp_horizontal → gather"]["max_abs_diff"] < 1e-4
     assert results["loader"]["cases"]["64x128b2+cached_decode"]["identical_samples"] is True
     assert results["eval"]["case"]["prototype"]["identical_maps"] is True
-    assert results["machine"]["cores"] >= 1
+    assert results["machine"]["cores"] == os.cpu_count()
     printed = capsys.readouterr().out
     for title in (
         "DispNet inference",

@@ -342,7 +342,14 @@ def test_callback_configs_compose_and_instantiate(
     name = ckpt.format_checkpoint_name({"step": torch.tensor(40), monitor: torch.tensor(0.12345)})
     assert name == str(tmp_path / "checkpoints" / expected_name)
     assert built["metric_table"].output_dir == tmp_path
-    assert built["reconstruction_curves"].layout() == ReconstructionCurves().layout()
+    # Figure 5: BIS, DISNet and combined reconstruction losses in one chart each for train and val, the
+    # tags anchored as the regular expressions the Custom Scalars plugin matches.
+    assert built["reconstruction_curves"].layout() == {
+        "reconstruction loss (BIS vs DIS vs combined)": {
+            stage: ["Multiline", [f"^{stage}/recon_{k}$" for k in ("bis", "dis", "combined")]]
+            for stage in ("train", "val")
+        }
+    }
     assert not empty.get("callbacks")
 
 

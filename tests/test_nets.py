@@ -93,7 +93,8 @@ def _seed() -> None:
 def test_dispnet_parameter_count_matches_table() -> None:
     assert table_param_count(3, 2) == DISPNET_PARAMS
     assert param_count(DispNet()) == DISPNET_PARAMS
-    assert 7_900_000 <= DISPNET_PARAMS <= 8_100_000
+    # The paper (section 4): DispNet "only uses 8 Million parameters"; counted on the built net.
+    assert round(param_count(DispNet()) / 1e6) == 8
 
 
 def test_dispnet_skip_and_disparity_concatenations() -> None:

@@ -59,15 +59,16 @@ def compose_train(tmp_path: Path):
     GlobalHydra.instance().clear()
 
 
-def check_outputs(run_dir: Path, model: str) -> dict:
+def check_outputs(run_dir: Path, model: str, gt_source: str = "lidar_x") -> dict:
     metrics = json.loads((run_dir / "metrics.json").read_text())
     for section in ("test", "baseline"):
         assert set(metrics[section]) == set(DEPTH_METRIC_NAMES), section
         assert all(isinstance(v, float) for v in metrics[section].values())
     assert metrics["model"] == model
     assert {"seed", "steps", "seconds"} <= set(metrics)
-    assert metrics["protocol"]["crop"] == "garg" and metrics["protocol"]["gt_source"] in ("lidar_x", "dense")
-    assert metrics["machine"]["cpu_seconds"] > 0 and metrics["machine"]["cores"] >= 1
+    # experiment=smoke keeps data=synthetic's Velodyne protocol (the default recipe uses dense GT).
+    assert metrics["protocol"]["crop"] == "garg" and metrics["protocol"]["gt_source"] == gt_source
+    assert metrics["machine"]["cpu_seconds"] > 0 and metrics["machine"]["cores"] == os.cpu_count()
     last = run_dir / "checkpoints" / "last.ckpt"
     assert last.is_file()
     ckpt = torch.load(last, weights_only=True)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
+from torch import Tensor
 
 from undemon.viz import (
     _LUTS,
@@ -19,6 +20,27 @@ from undemon.viz import (
     save_png,
     to_uint8,
 )
+
+# matplotlib's colour maps at 0, 1/9, ..., 1 (``matplotlib.colormaps[name](k / 9)[:3]``, matplotlib 3.x,
+# rounded to 3 decimals): an independent reference, so a wrong, reversed or shifted table fails.
+MATPLOTLIB = {
+    "magma": [
+        (0.001, 0.000, 0.014), (0.093, 0.060, 0.239), (0.265, 0.060, 0.462), (0.445, 0.123, 0.507),
+        (0.620, 0.184, 0.498), (0.805, 0.250, 0.442), (0.944, 0.378, 0.365), (0.992, 0.588, 0.406),
+        (0.996, 0.791, 0.553), (0.987, 0.991, 0.750),
+    ],
+    "turbo": [
+        (0.190, 0.072, 0.232), (0.273, 0.380, 0.840), (0.214, 0.659, 0.980), (0.103, 0.896, 0.715),
+        (0.443, 0.996, 0.373), (0.786, 0.936, 0.203), (0.980, 0.730, 0.222), (0.962, 0.411, 0.093),
+        (0.791, 0.164, 0.014), (0.480, 0.016, 0.011),
+    ],
+}  # fmt: skip
+# The module's tables are matplotlib's 256 entries; the reference above is rounded to 3 decimals.
+MATPLOTLIB_TOLERANCE = 0.0015
+
+
+def _colour(value: float, cmap: str = "magma") -> Tensor:
+    return colorize(torch.tensor([[value]]), vmin=0.0, vmax=1.0, cmap=cmap)[:, 0, 0]
 
 
 @pytest.mark.parametrize("cmap", CMAPS)
@@ -34,6 +56,17 @@ def test_colorize_ends_and_entries_follow_the_table(cmap: str) -> None:
     torch.testing.assert_close(rgb[:, 0, 2], table[0])  # no interpolation between entries
     torch.testing.assert_close(rgb[:, 0, 3], table[1])
     torch.testing.assert_close(rgb[:, 0, 4], table[-1])
+
+
+@pytest.mark.parametrize("cmap", CMAPS)
+def test_colorize_follows_matplotlib(cmap: str) -> None:
+    positions = torch.arange(10.0) / 9
+    rgb = colorize(positions[None], vmin=0.0, vmax=1.0, cmap=cmap)
+    expected = torch.tensor(MATPLOTLIB[cmap]).T[:, None, :]
+    torch.testing.assert_close(rgb, expected, atol=MATPLOTLIB_TOLERANCE, rtol=0)
+    # Values outside [vmin, vmax] clip to the end colours.
+    torch.testing.assert_close(_colour(-3.0, cmap), rgb[:, 0, 0])
+    torch.testing.assert_close(_colour(7.0, cmap), rgb[:, 0, -1])
 
 
 def test_magma_gets_brighter_with_the_value() -> None:
@@ -52,7 +85,7 @@ def test_colorize_default_range_is_min_to_95th_percentile_per_sample() -> None:
     torch.testing.assert_close(rgb[0], rgb[1])
     # Nearest rank: the 96th smallest of the 101 values is 95.
     assert per_sample_percentile(base, 95.0).tolist() == [95.0]
-    top = torch.tensor(_LUTS["magma"][-1])
+    top = _colour(1.0)
     # Values below the 95th percentile are not crushed to black by the outlier, values above clip.
     torch.testing.assert_close(rgb[0, :, 0, 95], top)
     torch.testing.assert_close(rgb[0, :, 0, -1], top)
@@ -62,9 +95,9 @@ def test_colorize_default_range_is_min_to_95th_percentile_per_sample() -> None:
 def test_colorize_per_sample_tensor_bounds_and_constant_image() -> None:
     x = torch.full((2, 1, 2, 2), 3.0)
     rgb = colorize(x, vmin=torch.tensor([0.0, 3.0]), vmax=torch.tensor([3.0, 3.0]))
-    torch.testing.assert_close(rgb[0], torch.tensor(_LUTS["magma"][-1])[:, None, None].expand(3, 2, 2))
+    torch.testing.assert_close(rgb[0], _colour(1.0)[:, None, None].expand(3, 2, 2))
     # A zero range does not divide by zero: the image maps to the first colour.
-    torch.testing.assert_close(rgb[1], torch.tensor(_LUTS["magma"][0])[:, None, None].expand(3, 2, 2))
+    torch.testing.assert_close(rgb[1], _colour(0.0)[:, None, None].expand(3, 2, 2))
     assert torch.isfinite(colorize(torch.zeros(4, 4))).all()
 
 
