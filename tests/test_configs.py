@@ -195,6 +195,33 @@ def test_resume_reuses_the_run_dir(compose_train, tmp_path: Path) -> None:
     assert cfg.hydra.run.dir == str(old)
 
 
+def test_an_overridden_output_dir_is_hydras_run_dir_too(compose_train, tmp_path: Path) -> None:
+    """Hydra writes .hydra/ (the run's config, what resume= replays) where the checkpoints go."""
+    mine, old = tmp_path / "mine", tmp_path / "old"
+    cfg = compose_train(f"paths.output_dir={mine}", set_paths=False)
+    assert cfg.hydra.run.dir == str(mine)
+    # An interpolation is resolved; resume= continues into an explicitly named directory.
+    cfg = compose_train(f"paths.log_dir={tmp_path}", "paths.output_dir=${paths.log_dir}/x", set_paths=False)
+    assert cfg.hydra.run.dir == str(tmp_path / "x")
+    cfg = compose_train(f"resume={old}", f"paths.output_dir={mine}", set_paths=False)
+    assert cfg.hydra.run.dir == str(mine)
+    # hydra.run.dir named directly: paths.output_dir follows it (${hydra:runtime.output_dir}).
+    cfg = compose_train(f"hydra.run.dir={mine}", set_paths=False)
+    assert cfg.hydra.run.dir == str(mine)
+    assert OmegaConf.to_container(cfg.paths)["output_dir"] == "${hydra:runtime.output_dir}"
+
+
+def test_resume_argv_refuses_a_run_without_its_config(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    (run_dir / "checkpoints" / "last.ckpt").write_bytes(b"")
+    with pytest.raises(ConfigError) as info:
+        resume_argv(["train.py", f"resume={run_dir}"])
+    assert info.value.key == "resume"
+    assert f"{run_dir}/.hydra/overrides.yaml not found" in str(info.value)
+    assert not (run_dir / ".hydra").exists()
+
+
 def test_ablation_sweep_is_a_multirun_over_models_and_seeds(compose_train) -> None:
     cfg = compose_train("hparams_search=ablation")
     assert cfg.hydra.mode == RunMode.MULTIRUN
@@ -204,9 +231,18 @@ def test_ablation_sweep_is_a_multirun_over_models_and_seeds(compose_train) -> No
 
 
 def test_ddp_cpu_is_two_gloo_processes(compose_train) -> None:
+    from lightning.pytorch import Trainer
+    from lightning.pytorch.strategies.launchers.multiprocessing import _MultiProcessingLauncher
+
+    from undemon.train import _trainer_kwargs
+
     cfg = compose_train("trainer=ddp_cpu")
     assert cfg.trainer.accelerator == "cpu" and cfg.trainer.devices == 2
-    assert cfg.trainer.strategy in ("ddp_spawn", "ddp")
+    # ddp_spawn: the ranks start inside the process, so it also works in-process (pytest, notebooks).
+    assert cfg.trainer.strategy == "ddp_spawn"
+    trainer = Trainer(**_trainer_kwargs(cfg), logger=False)
+    assert trainer.num_devices == 2 and trainer.strategy._get_process_group_backend() == "gloo"
+    assert isinstance(trainer.strategy.launcher, _MultiProcessingLauncher)
 
 
 def test_resume_argv_replays_the_runs_overrides(tmp_path: Path) -> None:

@@ -17,13 +17,87 @@ from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from torch import nn
 from torch.utils.data import Dataset
 
+from undemon.errors import DataError
 from undemon.resilience import (
     AtomicCheckpointIO,
     ResumableDataLoader,
     ResumableSampler,
     RNGStateCallback,
     atomic_torch_save,
+    checkpoint_problem,
+    choose_resume_checkpoint,
 )
+
+# ------------------------------------------------------------------------- choosing what to resume
+
+
+def _training_checkpoint(path: Path, step: int) -> None:
+    """A file with what Lightning's resume reads (weights, optimizer and loop states, the step)."""
+    weights = {"net.weight": torch.full((64, 64), float(step))}
+    state = {"state_dict": weights, "optimizer_states": [{}], "loops": {}, "global_step": step}
+    atomic_torch_save(state, path)
+
+
+def _flip_byte_in_the_weights(path: Path) -> None:
+    data = bytearray(path.read_bytes())
+    middle = data.index(np.float32(3.0).tobytes() * 64)  # inside the tensor entry, not in a zip header
+    data[middle + 1] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def test_an_intact_last_checkpoint_is_taken(tmp_path: Path) -> None:
+    _training_checkpoint(tmp_path / "last.ckpt", 3)
+    _training_checkpoint(tmp_path / "step_0000002-abs_rel_0.5.ckpt", 2)
+    assert checkpoint_problem(tmp_path / "last.ckpt") is None
+    assert choose_resume_checkpoint(tmp_path / "last.ckpt") == (tmp_path / "last.ckpt", [])
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty", "flipped byte", "garbage", "weights only"])
+def test_a_damaged_last_checkpoint_falls_back_to_the_newest_intact_one(tmp_path: Path, damage: str) -> None:
+    last = tmp_path / "last.ckpt"
+    _training_checkpoint(last, 3)
+    _training_checkpoint(tmp_path / "step_0000001-abs_rel_0.7.ckpt", 1)
+    _training_checkpoint(tmp_path / "step_0000002-abs_rel_0.5.ckpt", 2)
+    (tmp_path / "step_0000004-abs_rel_0.4.ckpt").write_bytes(b"PK\x03\x04 cut short")  # damaged too
+    reasons = {
+        "truncated": "truncated or not a checkpoint",
+        "empty": "empty file",
+        "flipped byte": "fails its CRC check",
+        "garbage": "truncated or not a checkpoint",
+        "weights only": "not a full training checkpoint (no optimizer_states, loops)",
+    }
+    if damage == "truncated":
+        last.write_bytes(last.read_bytes()[: last.stat().st_size // 2])
+    elif damage == "empty":
+        last.write_bytes(b"")
+    elif damage == "flipped byte":
+        _flip_byte_in_the_weights(last)
+        # torch itself does not notice: it reads the damaged weights back without complaint.
+        assert torch.load(last, weights_only=True)["state_dict"]["net.weight"].ne(3.0).any()
+    elif damage == "garbage":
+        last.write_text("this is not a checkpoint")
+    else:
+        torch.save({"state_dict": {"net.weight": torch.zeros(2)}, "global_step": 3}, last)
+    assert reasons[damage] in (checkpoint_problem(last) or "")
+
+    chosen, rejected = choose_resume_checkpoint(last)
+    assert chosen == tmp_path / "step_0000002-abs_rel_0.5.ckpt"  # the highest step of the intact ones
+    assert [path.name for path, _ in rejected] == ["last.ckpt", "step_0000004-abs_rel_0.4.ckpt"]
+    assert reasons[damage] in rejected[0][1]
+
+
+def test_no_intact_checkpoint_is_one_error_naming_the_last_one(tmp_path: Path) -> None:
+    last = tmp_path / "last.ckpt"
+    _training_checkpoint(last, 3)
+    last.write_bytes(last.read_bytes()[:100])
+    with pytest.raises(DataError) as info:
+        choose_resume_checkpoint(last)
+    assert str(info.value).startswith(f"{last}: cannot resume from it: truncated or not a checkpoint")
+    assert "\n" not in str(info.value)
+    (tmp_path / "best.ckpt").write_bytes(b"")
+    with pytest.raises(DataError, match=f"nor is any other checkpoint in {tmp_path}"):
+        choose_resume_checkpoint(last)
+
 
 # --------------------------------------------------------------------------------- atomic writes
 

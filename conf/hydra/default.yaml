@@ -1,5 +1,6 @@
-# Hydra's own settings. Run dir: the resumed run's directory when `resume` is set, else a fresh
-# timestamped one; each sweep job gets <sweep dir>/<its overrides>, e.g. model=d,seed=1.
+# Hydra's own settings. Run dir: `paths.output_dir` when it is overridden, else the resumed run's
+# directory when `resume` is set, else a fresh timestamped one (so `.hydra/` always lands beside the
+# checkpoints); each sweep job gets <sweep dir>/<its overrides>, e.g. model=d,seed=1.
 run:
   dir: ${undemon_run_dir:${resume},${paths.log_dir}/${task_name}/runs/${now:%Y-%m-%d}_${now:%H-%M-%S}}
 sweep:

@@ -582,9 +582,25 @@ class TrainConfig:
     paths: PathsConfig = MISSING
 
 
-def _run_dir(resume: str | None, default: str) -> str:
-    """``hydra.run.dir``: the resumed run's directory if ``resume`` is set, else the fresh default."""
+def _run_dir(resume: str | None, default: str, *, _root_: DictConfig | None = None) -> str:
+    """``hydra.run.dir``: an overridden ``paths.output_dir``, else the resumed run's directory if
+    ``resume`` is set, else the fresh default. So a run's outputs and the config Hydra writes beside them
+    (``.hydra/``) share one directory whichever of the two the user names."""
+    explicit = _explicit_output_dir(_root_)
+    if explicit is not None:
+        return explicit
     return str(resume) if resume not in (None, "", "None", "null") else default
+
+
+def _explicit_output_dir(root: DictConfig | None) -> str | None:
+    """``paths.output_dir`` when it was set to a directory of its own (not the default, which follows
+    Hydra's run directory: ``${hydra:runtime.output_dir}``), else ``None``."""
+    if root is None or "paths" not in root:
+        return None
+    raw = OmegaConf.to_container(root.paths, resolve=False).get("output_dir")
+    if raw is None or "hydra:" in str(raw):
+        return None
+    return str(root.paths.output_dir)
 
 
 def cpu_precision() -> str:

@@ -18,6 +18,10 @@ datamodule's ``state_dict``. It does **not** restore what this module adds:
   ``load_state_dict`` (``CombinedLoader._state_dicts``, called from ``_FitLoop.on_save_checkpoint`` and
   loaded in ``_FitLoop.setup_data`` before the loader is iterated); without it a resumed run starts the
   interrupted epoch again from its first batch, in another order.
+* :func:`choose_resume_checkpoint` - what a resumed run continues from: ``last.ckpt`` when it is intact
+  (every zip entry's CRC, a full training state), else the newest intact checkpoint beside it, else a
+  :class:`~undemon.errors.DataError` naming the file: never a traceback from deep inside ``torch.load``,
+  never a silent restart from step 0.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from __future__ import annotations
 import logging
 import os
 import random
+import zipfile
 from collections.abc import Iterator, Mapping, Sized
 from pathlib import Path
 from typing import Any
@@ -38,6 +43,7 @@ from lightning.fabric.utilities.types import _PATH
 from lightning.pytorch.callbacks import Callback
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, SequentialSampler
 
+from undemon.errors import DataError
 from undemon.io import atomic_open, remove_stale_temps
 
 log = logging.getLogger(__name__)
@@ -48,6 +54,8 @@ __all__ = [
     "ResumableDataLoader",
     "ResumableSampler",
     "atomic_torch_save",
+    "checkpoint_problem",
+    "choose_resume_checkpoint",
 ]
 
 
@@ -84,6 +92,82 @@ class AtomicCheckpointIO(TorchCheckpointIO):
         if storage_options is not None:
             raise TypeError(f"{type(self).__name__} does not take storage_options (got {storage_options!r})")
         atomic_torch_save(checkpoint, path)
+
+
+# ----------------------------------------------------------------------------- choosing what to resume
+#: What a checkpoint needs for ``Trainer.fit(ckpt_path=...)`` to continue a run (not a weights-only file).
+RESUME_KEYS: tuple[str, ...] = ("state_dict", "optimizer_states", "loops", "global_step")
+
+
+def checkpoint_problem(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` cannot be resumed from, or ``None`` when it is an intact full training checkpoint.
+
+    A checkpoint torch wrote is a zip archive with a CRC32 per entry: a file cut short (a machine dying
+    mid-copy, a full disk) has no central directory, and a damaged byte fails its entry's CRC. torch's
+    own reader checks neither CRC nor completeness before it is deep in the unpickling, hence
+    :mod:`zipfile` first (it reads the whole file once), then a memory-mapped weights-only load of the
+    structure.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return "no such file"
+    if path.stat().st_size == 0:
+        return "empty file"
+    try:
+        with zipfile.ZipFile(path) as archive:
+            damaged = archive.testzip()
+    except (zipfile.BadZipFile, OSError) as err:
+        return f"truncated or not a checkpoint ({err})"
+    if damaged is not None:
+        return f"corrupt: entry {damaged} fails its CRC check"
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+    except Exception as err:  # whatever the unpickler meets in a damaged file
+        return f"unreadable ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})"
+    if not isinstance(checkpoint, Mapping):
+        return f"not a training checkpoint (a {type(checkpoint).__name__})"
+    missing = [key for key in RESUME_KEYS if key not in checkpoint]
+    if missing:
+        return f"not a full training checkpoint (no {', '.join(missing)})"
+    return None
+
+
+def _global_step(path: Path) -> int:
+    # mmap: only the small entries are read, not the tensors.
+    return int(torch.load(path, map_location="cpu", weights_only=True, mmap=True)["global_step"])
+
+
+def choose_resume_checkpoint(preferred: str | os.PathLike[str]) -> tuple[Path, list[tuple[Path, str]]]:
+    """The checkpoint to continue a run from: ``preferred`` (``<run>/checkpoints/last.ckpt``) when it is
+    intact, else the intact ``*.ckpt`` beside it with the highest ``global_step`` (the newer file on a
+    tie).
+
+    Returns:
+        ``(checkpoint, rejected)``: ``rejected`` lists ``(file, reason)`` for every unusable file that
+        was looked at before the choice (empty when ``preferred`` is intact).
+
+    Raises:
+        DataError: naming ``preferred`` and why, when no checkpoint of its folder is intact (a run is
+            never silently restarted from scratch).
+    """
+    preferred = Path(preferred)
+    problem = checkpoint_problem(preferred)
+    if problem is None:
+        return preferred, []
+    rejected = [(preferred, problem)]
+    candidates = []
+    for path in sorted(preferred.parent.glob("*.ckpt")):
+        if path == preferred:
+            continue
+        reason = checkpoint_problem(path)
+        if reason is None:
+            candidates.append((_global_step(path), path.stat().st_mtime, path))
+        else:
+            rejected.append((path, reason))
+    if not candidates:
+        others = f"; nor is any other checkpoint in {preferred.parent}" if len(rejected) > 1 else ""
+        raise DataError(preferred, f"cannot resume from it: {problem}{others}")
+    return max(candidates)[2], rejected
 
 
 # ------------------------------------------------------------------------------------------ RNG state

@@ -5,12 +5,14 @@ config (the tests build one with Hydra's compose API), so it can be called in-pr
 
 What one run does, in order:
 
-1. start-up checks (:func:`undemon.config.validate_train_config`): a config that cannot work raises
+1. start-up checks (:func:`undemon.config.validate_train_config`, and that ``paths.output_dir`` is the
+   directory Hydra wrote the run's config into): a config that cannot work raises
    :class:`~undemon.errors.ConfigError` naming the key, before any file is written;
 2. ``seed_everything(seed, workers=True)``;
 3. the datamodule's ``prepare_data`` (generates the synthetic world when missing), on the node's local
    rank 0; the training camera (``camera_info``) goes into the model's hyperparameters;
-4. ``Trainer.fit`` (from ``<resume>/checkpoints/last.ckpt`` when ``resume`` is set), then ``Trainer.test``
+4. ``Trainer.fit`` (from ``<resume>/checkpoints/last.ckpt`` when ``resume`` is set, or the newest intact
+   checkpoint beside it when that one is damaged), then ``Trainer.test``
    on the best (or last) weights, plus the "train set mean" baseline on the same test split;
 5. on global rank 0: ``metrics.json`` (atomic write) in the run directory, a metrics table on the
    console and the ``tensorboard --logdir`` command.
@@ -32,6 +34,7 @@ import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
+from hydra.types import RunMode
 from lightning.pytorch import Callback, Trainer, seed_everything
 from lightning.pytorch.callbacks import ModelCheckpoint, ProgressBar
 from lightning.pytorch.loggers import Logger, TensorBoardLogger
@@ -46,7 +49,7 @@ from undemon.eval.baseline import train_set_mean_baseline
 from undemon.io import atomic_write_json, atomic_write_text
 from undemon.model import UnDEMoN
 from undemon.report import DEPTH_METRIC_NAMES, POSE_METRIC_NAMES, MachineUsage, config_tree, rich_table
-from undemon.resilience import AtomicCheckpointIO, RNGStateCallback
+from undemon.resilience import AtomicCheckpointIO, RNGStateCallback, choose_resume_checkpoint
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +60,8 @@ METRICS_FILE = "metrics.json"
 #: Where the checkpoint callback writes (``conf/callbacks``: ``${paths.output_dir}/checkpoints``).
 CHECKPOINT_DIR = "checkpoints"
 LAST_CKPT = "last.ckpt"
+#: What Hydra writes into ``<run dir>/.hydra/``: the command-line overrides a resume replays.
+OVERRIDES_FILE = "overrides.yaml"
 #: Overrides that must not be replayed when resuming (they would start another run or sweep).
 _NOT_REPLAYED = ("resume", "hparams_search", "hydra")
 
@@ -77,8 +82,9 @@ def resume_argv(argv: Sequence[str]) -> list[str]:
     argument, or in multirun mode, ``argv`` is returned unchanged.
 
     Raises:
-        ConfigError: (key ``resume``) if RUN_DIR or its ``checkpoints/last.ckpt`` does not exist, so
-            nothing is created for a mistyped directory.
+        ConfigError: (key ``resume``) if RUN_DIR does not exist, has no checkpoint, or lacks the config
+            Hydra wrote for its run (``.hydra/overrides.yaml``): composing the default config instead
+            would build another model on other data. Raised before Hydra creates or overwrites anything.
     """
     argv = list(argv)
     args = argv[1:]
@@ -92,13 +98,17 @@ def resume_argv(argv: Sequence[str]) -> list[str]:
     if not run_dir.is_dir():
         raise ConfigError("resume", f"{run_dir} is not a run directory")
     ckpt = run_dir / CHECKPOINT_DIR / LAST_CKPT
-    if not ckpt.is_file():
+    if not ckpt.is_file() and not any(ckpt.parent.glob("*.ckpt")):
         raise ConfigError("resume", f"{ckpt} does not exist: nothing to resume from")
-    old: list[str] = []
-    overrides_file = run_dir / ".hydra" / "overrides.yaml"
-    if overrides_file.is_file():
-        loaded = OmegaConf.load(overrides_file)
-        old = [str(o) for o in loaded if _override_key(str(o)).split(".")[0] not in _NOT_REPLAYED]
+    overrides_file = run_dir / ".hydra" / OVERRIDES_FILE
+    if not overrides_file.is_file():
+        raise ConfigError(
+            "resume",
+            f"{overrides_file} not found: {run_dir} does not hold its run's config, so the run cannot be "
+            "composed again (copy the run's .hydra/ folder there)",
+        )
+    loaded = OmegaConf.load(overrides_file)
+    old = [str(o) for o in loaded if _override_key(str(o)).split(".")[0] not in _NOT_REPLAYED]
     return [argv[0], *old, *args]
 
 
@@ -138,6 +148,9 @@ def _ckpt_path_as_resume(args: Sequence[str]) -> list[str]:
 
 
 def _resume_checkpoint(cfg: DictConfig, out_dir: Path) -> str | None:
+    """The checkpoint ``Trainer.fit`` continues from: ``resume``'s (or, for a requeued job, the run
+    directory's own) ``last.ckpt``, or the newest intact checkpoint beside it when that one is damaged
+    (:func:`undemon.resilience.choose_resume_checkpoint`); ``None`` for a new run."""
     if cfg.resume in (None, "") and cfg.get("ckpt_path") not in (None, ""):
         # Composed in-process (train.py itself turns ckpt_path= into resume= before Hydra composes).
         cfg.resume = str(resume_dir_of(cfg.ckpt_path))
@@ -146,17 +159,43 @@ def _resume_checkpoint(cfg: DictConfig, out_dir: Path) -> str | None:
         # config and run directory: it continues from its own last.ckpt instead of starting over. A new
         # run's directory is fresh, so it has none.
         own = out_dir / CHECKPOINT_DIR / LAST_CKPT
-        if own.is_file():
-            log.info("the run directory already has %s: continuing from it (requeued job)", own)
-            return str(own)
-        return None
-    run_dir = Path(cfg.resume)
-    ckpt = run_dir / CHECKPOINT_DIR / LAST_CKPT
-    if not ckpt.is_file():
-        raise ConfigError("resume", f"{ckpt} does not exist: nothing to resume from")
-    if out_dir.resolve() != run_dir.resolve():
-        log.warning("resuming from %s but writing into %s (paths.output_dir)", ckpt, out_dir)
-    return str(ckpt)
+        if not own.is_file() and not any(own.parent.glob("*.ckpt")):
+            return None
+        log.info("the run directory already has checkpoints: continuing from them (requeued job)")
+        preferred = own
+    else:
+        run_dir = Path(cfg.resume)
+        preferred = run_dir / CHECKPOINT_DIR / LAST_CKPT
+        if not preferred.is_file() and not any(preferred.parent.glob("*.ckpt")):
+            raise ConfigError("resume", f"{preferred} does not exist: nothing to resume from")
+        if out_dir.resolve() != run_dir.resolve():
+            log.warning("resuming from %s but writing into %s (paths.output_dir)", run_dir, out_dir)
+    chosen, rejected = choose_resume_checkpoint(preferred)
+    for path, reason in rejected:
+        log.warning("cannot resume from %s: %s", path, reason)
+    if rejected:
+        log.warning("continuing from %s instead, the newest intact checkpoint", chosen)
+    return str(chosen)
+
+
+def _check_run_dir(out_dir: Path) -> None:
+    """One directory per run: ``paths.output_dir`` (checkpoints, metrics, TensorBoard) must be the
+    directory Hydra writes the run's config into (``hydra.run.dir`` / the sweep job's directory), so that
+    ``resume=`` finds the config beside the checkpoints. ``conf/hydra/default.yaml`` moves Hydra's run
+    directory to an overridden ``paths.output_dir``; what remains are contradicting overrides."""
+    if not HydraConfig.initialized():
+        return
+    hydra_cfg = HydraConfig.get()
+    if OmegaConf.is_missing(hydra_cfg.runtime, "output_dir") or hydra_cfg.runtime.output_dir is None:
+        return  # composed without a Hydra run (the compose API, as the tests do)
+    hydra_dir = Path(hydra_cfg.runtime.output_dir)
+    if hydra_dir.resolve() != out_dir.resolve():
+        where = "the sweep job's directory" if hydra_cfg.mode == RunMode.MULTIRUN else "hydra.run.dir"
+        raise ConfigError(
+            "paths.output_dir",
+            f"{out_dir} differs from {where} {hydra_dir}, where the run's config goes: a run's outputs "
+            "and config live in one directory, so set only one of them",
+        )
 
 
 # ---------------------------------------------------------------------------------------- building
@@ -383,6 +422,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     usage_start = MachineUsage.now()
     validate_train_config(cfg)
     out_dir = Path(cfg.paths.output_dir)
+    _check_run_dir(out_dir)
     resume_ckpt = _resume_checkpoint(cfg, out_dir)
     if cfg.num_threads is not None:
         torch.set_num_threads(int(cfg.num_threads))
