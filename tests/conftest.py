@@ -14,6 +14,15 @@ register_configs()
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED_SPLITS = REPO_ROOT.parent / "shared" / "kitti_splits"
+#: pytest-timeout of a ``slow`` test that sets none itself (other tests: pyproject's ``timeout``, 300 s).
+#: The slow tests train and run subprocesses for minutes; a hung one still fails within 15.
+SLOW_TEST_TIMEOUT_S = 900
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.get_closest_marker("slow") is not None and item.get_closest_marker("timeout") is None:
+            item.add_marker(pytest.mark.timeout(SLOW_TEST_TIMEOUT_S))
 
 
 @pytest.fixture(scope="session")
