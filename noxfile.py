@@ -14,7 +14,8 @@ TORCH = "torch==2.13.0"
 
 def _install(session: nox.Session) -> None:
     session.install(TORCH)
-    session.install("-e", ".[dev]")
+    # As CI (.ci/run): the slurm and video extras, so the SLURM launcher and PyAV tests run.
+    session.install("-e", ".[dev,slurm,video]")
 
 
 @nox.session
