@@ -253,6 +253,51 @@ def test_video_frames_are_named_and_a_broken_video_is_reported(
     assert result.failed == {"drive.mp4": "cannot decode video (Invalid data found when processing input)"}
 
 
+def _write_video(path: Path, frames: list[np.ndarray], codec: str, pix_fmt: str) -> None:
+    import av
+
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream(codec, rate=10)
+        stream.height, stream.width = frames[0].shape[:2]
+        stream.pix_fmt = pix_fmt
+        for frame in frames:
+            container.mux(stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")))
+        container.mux(stream.encode())  # flush the encoder
+
+
+def test_a_real_video_through_pyav(ckpt_d: tuple[Path, DispNet], tmp_path: Path) -> None:
+    """A generated video, encoded and decoded by PyAV: every frame predicted, named by its index, exactly
+    as the same frame given as a PNG (FFV1 in RGB is lossless, so the decoder must return the pixels)."""
+    pytest.importorskip("av")
+    (tmp_path / "png").mkdir()
+    frames = []
+    for seed in range(5):
+        write_image(tmp_path / "png" / f"frame{seed}.png", 48, 96, seed)
+        frames.append(np.asarray(Image.open(tmp_path / "png" / f"frame{seed}.png").convert("RGB")))
+    _write_video(tmp_path / "drive.mkv", frames, "ffv1", "bgr0")
+    # The same batches of two in both runs, so the same floating-point operations.
+    result = run(
+        ckpt_d[0], tmp_path / "drive.mkv", tmp_path / "video", batch_size=2, save_npy=True, progress=False
+    )
+    assert result.written == [f"drive_{i:06d}" for i in range(5)] and not result.failed
+    run(ckpt_d[0], tmp_path / "png", tmp_path / "from_png", batch_size=2, save_npy=True, progress=False)
+    for i in range(5):
+        np.testing.assert_array_equal(
+            np.load(tmp_path / "video" / f"drive_{i:06d}_disp.npy"),
+            np.load(tmp_path / "from_png" / f"frame{i}_disp.npy"),
+        )
+        assert Image.open(tmp_path / "video" / f"drive_{i:06d}_depth.png").size == (96, 48)
+
+    # An MP4 cut short loses its index (the moov atom is written last): reported by name, nothing written.
+    _write_video(tmp_path / "cut.mp4", frames, "mpeg4", "yuv420p")
+    data = (tmp_path / "cut.mp4").read_bytes()
+    (tmp_path / "cut.mp4").write_bytes(data[: len(data) // 2])
+    result = run(ckpt_d[0], tmp_path / "cut.mp4", tmp_path / "cut", progress=False)
+    assert result.written == [] and list(result.failed) == ["cut.mp4"]
+    assert result.failed["cut.mp4"].startswith("cannot decode video (")
+    assert not list((tmp_path / "cut").glob("*.png"))
+
+
 def test_bad_options_name_the_key(ckpt_d: tuple[Path, DispNet], image_folder: Path, tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="batch_size"):
         run(ckpt_d[0], image_folder, tmp_path, batch_size=0)
