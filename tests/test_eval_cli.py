@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from PIL import Image
 from torch import Tensor, nn
 
 from undemon.config import EvalConfig
@@ -266,6 +267,174 @@ def test_eval_cli_bad_checkpoint_is_one_line(repo_root: Path, tiny_dataset: Path
     assert done.returncode == 1
     assert done.stderr.strip() == f"error: {missing}: checkpoint not found"
     assert not any((out / name).exists() for name in OUR_FILES)
+
+
+# eval.py for each protocol: with the real-KITTI data configs (data=kitti_stereo / kitti_odom pointed at
+# the synthetic world's KITTI 2015 and odometry trees, as a user's KITTI copy would be) and with
+# data=synthetic, which switches to the protocol's part of the world. Every run starts at once.
+PROTOCOL_RUNS = {
+    "kitti_stereo/kitti": ("eval=kitti_stereo", "data=kitti_stereo", "data.root={root}/kitti_stereo",
+                           "split={root}/kitti_stereo/test_files.txt"),
+    "kitti_stereo/synthetic": ("eval=kitti_stereo", "data.root={root}", "data.synthetic.preset=tiny"),
+    # 4-frame snippets from a 3-frame PoseNet: chained, so they follow from the written trajectory.
+    "odometry/kitti": ("eval=odometry", "eval.snippet_length=4", "data=kitti_odom",
+                       "data.root={root}/odometry", "split={root}/odometry/test_files_09.txt"),
+    "odometry/synthetic": ("eval=odometry", "eval.snippet_length=4", "data.root={root}",
+                           "data.synthetic.preset=tiny"),
+}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def pose_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A ``d_dis_p`` checkpoint (random weights) at the model size, 3-frame snippets."""
+    from undemon.model import UnDEMoN
+
+    torch.manual_seed(1)
+    nets = ["dispnet", "disnet", "posenet"]
+    model = UnDEMoN(
+        model={"name": "d_dis_p", "nets": nets}, height=MODEL_SIZE[0], width=MODEL_SIZE[1], num_frames=3
+    )
+    path = tmp_path_factory.mktemp("ckpt") / "d_dis_p.ckpt"
+    torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams)}, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def protocol_runs(
+    repo_root: Path, tiny_dataset: Path, pose_checkpoint: Path, tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, tuple[Path, int, str]]:
+    """``{name: (output dir, exit status, output)}`` of the ``eval.py`` runs of :data:`PROTOCOL_RUNS`."""
+    base = tmp_path_factory.mktemp("eval_protocols")
+    procs = {}
+    for name, overrides in PROTOCOL_RUNS.items():
+        out = base / name.replace("/", "_")
+        cmd = [
+            sys.executable,
+            str(repo_root / "eval.py"),
+            f"ckpt_path={pose_checkpoint}",
+            *(o.format(root=tiny_dataset) for o in overrides),
+            f"paths.data_dir={base / 'data'}",
+            f"hydra.run.dir={out}",
+            "eval.save_predictions=true",
+            "eval.num_workers=0",
+        ]
+        log = base / f"{out.name}.log"
+        with log.open("wb") as handle:
+            procs[name] = (out, log, subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, cwd=base))
+    results = {}
+    for name, (out, log, proc) in procs.items():
+        proc.wait(timeout=600)
+        results[name] = (out, proc.returncode, log.read_text())
+    return results
+
+
+def _d1_all(gt_px: np.ndarray, pred_px: np.ndarray) -> float:
+    """MD1's D1-all of one image (evaluation protocol §2), written out here independently."""
+    valid = gt_px > 0
+    error = np.abs(gt_px - pred_px)
+    bad = valid & (error >= 3) & (error >= 0.05 * gt_px)
+    return 100.0 * bad.sum() / valid.sum()
+
+
+def _ate(gt_xyz: np.ndarray, pred_xyz: np.ndarray, align: bool) -> float:
+    """SfMLearner's compute_ate (evaluation protocol §3.2): first points aligned, least-squares scale
+    (or none), sqrt of the summed squared error divided by n."""
+    pred = pred_xyz + (gt_xyz[0] - pred_xyz[0])
+    scale = (gt_xyz * pred).sum() / (pred**2).sum() if align else 1.0
+    return float(np.sqrt(((scale * pred - gt_xyz) ** 2).sum()) / len(gt_xyz))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("config", ["kitti", "synthetic"])
+def test_eval_cli_kitti_stereo(
+    protocol_runs: dict[str, tuple[Path, int, str]], tiny_dataset: Path, config: str
+) -> None:
+    out, status, log = protocol_runs[f"kitti_stereo/{config}"]
+    assert status == 0, log[-3000:]
+    report = json.loads((out / "eval_metrics.json").read_text())
+    root = tiny_dataset / "kitti_stereo"
+    assert report["protocol"] == "kitti_stereo" and report["data_root"] == str(root.resolve())
+    assert report["split_file"] == str((root / "test_files.txt").resolve())
+    assert report["counts"] == {"num_images": 3, "num_skipped": 0}
+    assert report["settings"]["stereo_baseline"] == 0.54 and report["settings"]["max_depth"] == 80.0
+    # D1-all recomputed from the saved predictions against the non-occluded GT (disp_noc_0).
+    disparities = np.load(out / "disparities.npy")
+    assert disparities.shape == (3, *MODEL_SIZE)
+    with open(out / "per_image.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [r["image"] for r in rows] == ["000000_10", "000001_10", "000002_10"]
+    expected = []
+    for i, row in enumerate(rows):
+        gt = (
+            np.asarray(Image.open(root / "training" / "disp_noc_0" / f"{row['image']}.png"), dtype=np.float64)
+            / 256
+        )
+        pred = F.interpolate(torch.from_numpy(disparities[i])[None, None], size=gt.shape, mode="bilinear",
+                             align_corners=False)[0, 0].double().numpy() * gt.shape[1]  # fmt: skip
+        expected.append(_d1_all(gt, pred))
+        assert float(row["d1_all"]) == pytest.approx(expected[-1], abs=1e-6)
+    assert report["metrics"]["d1_all"] == pytest.approx(np.mean(expected), abs=1e-6)
+    assert 0 < report["metrics"]["d1_all"] <= 100  # random weights: mostly wrong, not all
+    assert set(report["metrics"]) == {"d1_all", "abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"}
+    assert (
+        "Godard et al." in (out / "metrics.md").read_text() or "published" in (out / "metrics.md").read_text()
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("config", ["kitti", "synthetic"])
+def test_eval_cli_odometry(
+    protocol_runs: dict[str, tuple[Path, int, str]], tiny_dataset: Path, config: str
+) -> None:
+    from undemon.kitti.files import read_poses
+
+    out, status, log = protocol_runs[f"odometry/{config}"]
+    assert status == 0, log[-3000:]
+    report = json.loads((out / "eval_metrics.json").read_text())
+    root = tiny_dataset / "odometry"
+    assert report["protocol"] == "odometry" and report["settings"]["snippet_length"] == 4
+    poses = read_poses(root / "poses" / "09.txt")  # 5 frames: the 4 listed pairs reach frame 4
+    assert report["counts"]["num_images"] == len(poses) - 4 + 1
+    # The GT trajectory written is poses/09.txt in its first frame; the prediction is chained.
+    gt = np.asarray(read_poses(out / "trajectory_09_gt.kitti.txt"))
+    np.testing.assert_allclose(gt, np.linalg.solve(poses[0], poses), atol=1e-9)
+    pred = np.asarray(read_poses(out / "trajectory_09_pred.kitti.txt"))
+    assert pred.shape == gt.shape and np.allclose(pred[0], np.eye(4))
+    with open(out / "per_snippet.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [(r["sequence"], int(r["start_frame"])) for r in rows] == [("09", 0), ("09", 1)]
+    for row in rows:
+        s = int(row["start_frame"])
+        g = np.linalg.solve(gt[s], gt[s : s + 4])[:, :3, 3]
+        p = np.linalg.solve(pred[s], pred[s : s + 4])[:, :3, 3]
+        assert float(row["ate_aligned"]) == pytest.approx(_ate(g, p, align=True), rel=1e-5)
+        assert float(row["ate_metric"]) == pytest.approx(_ate(g, p, align=False), rel=1e-5)
+    assert report["metrics"]["ate_metric"] == pytest.approx(np.mean([float(r["ate_metric"]) for r in rows]))
+    assert report["metrics"]["ate_metric"] > 0 and report["metrics"]["re"] > 0
+    for name in ("trajectory_09_pred.tum.txt", "trajectory_09_gt.tum.txt", "trajectory_09.png", "metrics.md"):
+        assert (out / name).is_file(), name
+
+
+@pytest.mark.slow
+def test_eval_cli_refuses_a_protocol_for_other_data(
+    repo_root: Path, tiny_dataset: Path, pose_checkpoint: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    done = run_eval(
+        repo_root,
+        f"ckpt_path={pose_checkpoint}",
+        "data=kitti_stereo",
+        f"data.root={tiny_dataset / 'kitti_stereo'}",
+        "eval=odometry",
+        f"hydra.run.dir={out}",
+    )
+    assert done.returncode == 1, done.stderr
+    assert done.stderr.strip() == (
+        "error: config key 'data.mode': eval.protocol=odometry reads odometry data, "
+        "but data.mode=kitti_stereo"
+    )
+    assert "Traceback" not in done.stdout + done.stderr
+    assert not any((out / name).exists() for name in (*OUR_FILES, "per_snippet.csv"))
 
 
 def test_bad_checkpoint_writes_nothing(tiny_dataset: Path, tmp_path: Path) -> None:
