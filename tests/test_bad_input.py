@@ -1,5 +1,7 @@
-"""Bad input (issue 7): a dataset with one broken file makes ``train.py`` and ``eval.py`` stop with one
-``error: <file>: ...`` line and exit status 1, no traceback, and no output file (metrics, checkpoint).
+"""Bad input (issues 7, 17): a dataset with one broken file makes ``train.py`` and ``eval.py`` stop with one
+``error: <file>: ...`` line and exit status 1, no traceback, and no output file (metrics, checkpoint); so
+do a checkpoint of another model or no checkpoint at all (``eval.py``, ``predict.py``), and a calibration
+without ``P_rect_02`` (``predict.py calib=``).
 
 Each case breaks a file of the *first line* of a split: the val split for ``train.py`` (read at setup,
 or by the validation after the first step, before any checkpoint), the test split for ``eval.py``.
@@ -12,6 +14,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from PIL import Image
@@ -34,6 +37,10 @@ class _Frame:
         self.right = drive / "image_03" / "data" / f"{name}.png"
         self.scan = drive / "velodyne_points" / "data" / f"{name}.bin"
         self.calib = self.date_dir / "calib_cam_to_cam.txt"
+        self.dense_gt = drive / "proj_depth" / "groundtruth" / "image_02" / f"{name}.png"
+        # KITTI 2015: the first image of the stereo test list.
+        self.stereo_right = root / "kitti_stereo" / "training" / "image_3" / "000000_10.png"
+        self.stereo_gt = root / "kitti_stereo" / "training" / "disp_noc_0" / "000000_10.png"
 
 
 def _truncate(path: Path, keep: float) -> None:
@@ -75,6 +82,22 @@ def wrong_image_size(f: _Frame) -> tuple[Path, str]:
     return f.left, "10x10"
 
 
+def wrong_size_dense_gt(f: _Frame) -> tuple[Path, str]:
+    # eval.gt=dense reads the depth PNG at the size it was stored at: a smaller one must not be used.
+    Image.fromarray(np.zeros((30, 100), dtype=np.uint16)).save(f.dense_gt)
+    return f.dense_gt, "GT map is 30x100"
+
+
+def missing_stereo_right_image(f: _Frame) -> tuple[Path, str]:
+    f.stereo_right.unlink()
+    return f.stereo_right, "image not found"
+
+
+def wrong_size_stereo_gt(f: _Frame) -> tuple[Path, str]:
+    Image.fromarray(np.zeros((30, 100), dtype=np.uint16)).save(f.stereo_gt)
+    return f.stereo_gt, "GT map is 30x100"
+
+
 Corruption = Callable[[_Frame], tuple[Path, str]]
 TRAIN_CASES: list[Corruption] = [
     corrupt_png,
@@ -84,8 +107,14 @@ TRAIN_CASES: list[Corruption] = [
     missing_right_image,
     wrong_image_size,
 ]
-# eval.py reads the left images, the LiDAR GT and the calibration of the test split; not the right images.
-EVAL_CASES: list[Corruption] = [c for c in TRAIN_CASES if c is not missing_right_image]
+# eval.py: every case of train.py on the Eigen-like test split (its dataset checks the right views too),
+# plus ground truth of the wrong size and the KITTI 2015 protocol's files; each with its eval overrides.
+EVAL_CASES: dict[Corruption, tuple[str, ...]] = {
+    **{case: () for case in TRAIN_CASES},
+    wrong_size_dense_gt: ("eval.gt=dense",),
+    missing_stereo_right_image: ("eval=kitti_stereo",),
+    wrong_size_stereo_gt: ("eval=kitti_stereo",),
+}
 
 
 def _corrupted(tiny_dataset: Path, base: Path, split: str, case: Corruption) -> tuple[Path, Path, str]:
@@ -128,35 +157,109 @@ def test_train_stops_with_one_line_naming_the_file(tiny_dataset: Path, tmp_path:
         _assert_one_line_error(case.__name__, status, out, path, fragment, outputs)
 
 
-@pytest.mark.slow
-def test_eval_stops_with_one_line_naming_the_file(tiny_dataset: Path, tmp_path: Path) -> None:
+def _d_checkpoint(path: Path) -> Path:
+    """A ``model=d`` checkpoint at 64x128 in the layout train.py writes (random weights)."""
     from undemon.model import UnDEMoN
 
     torch.manual_seed(0)
     model = UnDEMoN(model={"name": "d", "nets": ["dispnet"]}, height=64, width=128, num_frames=1)
-    ckpt = tmp_path / "last.ckpt"
-    torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams)}, ckpt)
+    torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams)}, path)
+    return path
 
-    runs = []
-    for case in EVAL_CASES:
-        root, path, fragment = _corrupted(tiny_dataset, tmp_path, "test", case)
-        out_dir = root.parent / "eval"
-        cmd = [
+
+def bad_checkpoints(base: Path) -> dict[str, tuple[Path, str]]:
+    """``{case: (checkpoint, expected message fragment)}``: another model's, and no checkpoint at all."""
+    from undemon.nets import PoseNet
+
+    good = torch.load(_d_checkpoint(base / "good.ckpt"), weights_only=True)
+    other = base / "other_model.ckpt"  # a PoseNet's weights under DispNet's names
+    weights = {f"dispnet.{k}": v for k, v in PoseNet(2, 64, 128).state_dict().items()}
+    torch.save({"state_dict": weights, "hyper_parameters": good["hyper_parameters"]}, other)
+    not_a_checkpoint = base / "photo.png"
+    Image.new("RGB", (32, 16)).save(not_a_checkpoint)
+    return {
+        "other_model": (other, "'dispnet.*' weights do not fit DispNet: 48 missing"),
+        "not_a_checkpoint": (not_a_checkpoint, "not a readable PyTorch checkpoint"),
+    }
+
+
+@pytest.mark.slow
+def test_eval_stops_with_one_line_naming_the_file(tiny_dataset: Path, tmp_path: Path) -> None:
+    ckpt = _d_checkpoint(tmp_path / "last.ckpt")
+
+    def eval_cmd(checkpoint: Path, root: Path, out_dir: Path, *overrides: str) -> list[str]:
+        return [
             sys.executable,
             str(REPO_ROOT / "eval.py"),
-            f"ckpt_path={ckpt}",
-            "data=synthetic",  # the checkpoint is hand-made and records no data
+            f"ckpt_path={checkpoint}",
+            "data=synthetic",  # the checkpoints are hand-made and record no data
             f"data.root={root}",
             "data.synthetic.preset=tiny",
-            f"paths.data_dir={root.parent / 'cache'}",
+            f"paths.data_dir={out_dir.parent / 'cache'}",
             f"hydra.run.dir={out_dir}",
             "eval.num_workers=0",
+            *overrides,
         ]
-        runs.append((case, path, fragment, out_dir, start(cmd, root.parent / "eval.log")))
-    for case, path, fragment, out_dir, proc in runs:
+
+    runs = []
+    for case, overrides in EVAL_CASES.items():
+        root, path, fragment = _corrupted(tiny_dataset, tmp_path, "test", case)
+        out_dir = root.parent / "eval"
+        cmd = eval_cmd(ckpt, root, out_dir, *overrides)
+        runs.append((case.__name__, path, fragment, out_dir, start(cmd, root.parent / "eval.log")))
+    for name, (checkpoint, fragment) in bad_checkpoints(tmp_path).items():
+        out_dir = tmp_path / name / "eval"
+        out_dir.parent.mkdir()
+        cmd = eval_cmd(checkpoint, tiny_dataset, out_dir)
+        runs.append((name, checkpoint, fragment, out_dir, start(cmd, out_dir.parent / "eval.log")))
+    for name, path, fragment, out_dir, proc in runs:
         status, out = finish(proc, out_dir.parent / "eval.log")
         outputs = [p for p in out_dir.glob("*") if p.is_file() and p.suffix != ".log"]
-        _assert_one_line_error(case.__name__, status, out, path, fragment, outputs)
+        _assert_one_line_error(name, status, out, path, fragment, outputs)
+
+
+@pytest.mark.slow
+def test_predict_stops_with_one_line_naming_the_file(tiny_dataset: Path, tmp_path: Path) -> None:
+    """predict.py: a bad checkpoint or calibration stops it (exit 1, one line, nothing predicted); an
+    unreadable image is named and skipped, the others written, and the exit status is 1 at the end."""
+    frame = _Frame(tiny_dataset, "test")
+    good = _d_checkpoint(tmp_path / "good.ckpt")
+    images = tmp_path / "images"
+    images.mkdir()
+    shutil.copy(frame.left, images / "a.png")
+    corrupt = images / "b.png"
+    corrupt.write_bytes(frame.left.read_bytes()[: frame.left.stat().st_size // 2])
+    calib = tmp_path / "calib_cam_to_cam.txt"
+    lines = [ln for ln in frame.calib.read_text().splitlines() if not ln.startswith("P_rect_02")]
+    calib.write_text("\n".join(lines) + "\n")
+    cases = {
+        name: (checkpoint, checkpoint, fragment, ())
+        for name, (checkpoint, fragment) in bad_checkpoints(tmp_path).items()
+    }
+    cases["calib_without_p_rect_02"] = (good, calib, "P_rect_02", (f"calib={calib}",))
+    cases["corrupt_png"] = (good, corrupt, "corrupt or truncated image", ())
+    runs = []
+    for name, (checkpoint, path, fragment, extra) in cases.items():
+        out_dir = tmp_path / "out" / name
+        cmd = [
+            sys.executable,
+            str(REPO_ROOT / "predict.py"),
+            f"ckpt_path={checkpoint}",
+            f"input={images}",
+            f"output={out_dir}",
+            "progress=false",
+            *extra,
+        ]
+        runs.append((name, path, fragment, out_dir, start(cmd, tmp_path / f"{name}.log")))
+    for name, path, fragment, out_dir, proc in runs:
+        status, out = finish(proc, tmp_path / f"{name}.log")
+        assert status == 1 and "Traceback" not in out, f"{name}: {out[-2000:]}"
+        errors = [line for line in out.splitlines() if "[ERROR]" in line or "[WARNING]" in line]
+        assert len(errors) == 1 and str(path) in errors[0] and fragment in errors[0], f"{name}: {out[-2000:]}"
+        written = sorted(p.name for p in out_dir.glob("*.png"))
+        # Nothing partial: no temporary file, and the readable image only when the run went on.
+        assert not [p for p in out_dir.rglob("*") if "partial" in p.name], name
+        assert written == (["a_depth.png", "a_disp.png"] if name == "corrupt_png" else []), name
 
 
 class _Broken(Dataset):

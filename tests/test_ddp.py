@@ -1,14 +1,27 @@
-"""Distributed training (issue 7): a 2-process CPU DDP run of ``train.py`` writes one run directory, and
-the SLURM launcher config composes."""
+"""Distributed training (issue 7): a 2-process CPU DDP run of ``train.py`` writes one run directory, a
+2-process run killed with SIGKILL and resumed ends with the weights of an uninterrupted one, and the SLURM
+launcher config composes."""
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
 from pathlib import Path
 
 import pytest
-from train_cli import REPO_ROOT, run, run_dirs, train_cmd
+from train_cli import (
+    REPO_ROOT,
+    assert_same_weights,
+    finish,
+    load_checkpoint,
+    run,
+    run_dirs,
+    start,
+    train_cmd,
+    wait_for,
+)
 
 
 def _ddp_overrides(tiny_dataset: Path, log_dir: Path, strategy: str) -> list[str]:
@@ -81,6 +94,58 @@ def test_ddp_test_metrics_equal_one_process_on_the_same_weights(
     # Sums of per-image errors reach the same total in another order: float32 rounding only.
     for name in single:
         assert ddp[name] == pytest.approx(single[name], rel=1e-5), name
+
+
+KILL_STEPS = 6
+
+
+@pytest.mark.slow
+def test_two_process_run_killed_with_sigkill_resumes_to_the_uninterrupted_weights(
+    tiny_dataset: Path, tmp_path: Path
+) -> None:
+    """Both ranks die at once (``killpg``: a node lost, a job cancelled), right after some step's
+    checkpoint; ``resume=`` restarts both ranks (trainer.strategy=ddp re-runs train.py for rank 1) from
+    it. Tolerance 0: gloo sums the two ranks' gradients in a fixed order, and each rank's RNG state and
+    data position come back from the checkpoint (undemon.resilience), so every operation repeats."""
+
+    def overrides(log_dir: Path) -> list[str]:
+        return [
+            *_ddp_overrides(tiny_dataset, log_dir, "ddp"),
+            "seed=3",
+            f"trainer.max_steps={KILL_STEPS}",
+            "trainer.val_check_interval=3",
+            # last.ckpt after every step: the kill lands right after a checkpoint of some step k.
+            "callbacks.model_checkpoint.every_n_train_steps=1",
+        ]
+
+    ref_logs, logs = tmp_path / "reference", tmp_path / "killed"
+    reference = start(train_cmd(*overrides(ref_logs)), tmp_path / "reference.log")
+    victim = start(train_cmd(*overrides(logs)), tmp_path / "killed.log", new_session=True)
+    try:
+        last = wait_for(lambda: next(logs.glob("train/runs/*/checkpoints/last.ckpt"), None), victim)
+        os.killpg(victim.pid, signal.SIGKILL)
+        status, out = finish(victim, tmp_path / "killed.log")
+    finally:
+        if victim.poll() is None:
+            os.killpg(victim.pid, signal.SIGKILL)
+    assert status == -signal.SIGKILL, out[-3000:]
+    (run_dir,) = run_dirs(logs)
+    killed_at = load_checkpoint(last)["global_step"]
+    assert 1 <= killed_at < KILL_STEPS and not (run_dir / "metrics.json").exists()
+
+    status, out = run(train_cmd(f"resume={run_dir}", fast=False), tmp_path / "resumed.log")
+    assert status == 0, out[-3000:]
+    assert run_dirs(logs) == [run_dir]
+    result = json.loads((run_dir / "metrics.json").read_text())
+    assert result["steps"] == KILL_STEPS and result["resumed_from"] == str(last)
+    # Both ranks ran again: rank 1 was re-launched with the resumed run's overrides.
+    assert "train_ddp_process_1" in out or "Initializing distributed: GLOBAL_RANK: 1" in out, out[-3000:]
+
+    status, out = finish(reference, tmp_path / "reference.log")
+    assert status == 0, out[-3000:]
+    (ref_dir,) = run_dirs(ref_logs)
+    assert_same_weights(ref_dir / "checkpoints" / "last.ckpt", run_dir / "checkpoints" / "last.ckpt")
+    assert result["test"] == json.loads((ref_dir / "metrics.json").read_text())["test"]
 
 
 def test_slurm_launcher_config_composes() -> None:

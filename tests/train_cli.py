@@ -36,10 +36,16 @@ def train_cmd(*overrides: str, fast: bool = True) -> list[str]:
     return [sys.executable, str(TRAIN), *(FAST if fast else ()), *overrides]
 
 
-def start(cmd: Sequence[str], log: Path) -> subprocess.Popen[bytes]:
-    """Start ``cmd`` with stdout and stderr into ``log`` (a file, so a chatty run cannot block on a pipe)."""
+def start(cmd: Sequence[str], log: Path, new_session: bool = False) -> subprocess.Popen[bytes]:
+    """Start ``cmd`` with stdout and stderr into ``log`` (a file, so a chatty run cannot block on a pipe).
+
+    ``new_session``: the command leads a process group of its own, so that it can be killed together
+    with the processes it starts (the DDP ranks): ``os.killpg(proc.pid, signal.SIGKILL)``.
+    """
     with log.open("wb") as out:
-        return subprocess.Popen(list(cmd), cwd=log.parent, stdout=out, stderr=subprocess.STDOUT)
+        return subprocess.Popen(
+            list(cmd), cwd=log.parent, stdout=out, stderr=subprocess.STDOUT, start_new_session=new_session
+        )
 
 
 def finish(proc: subprocess.Popen[bytes], log: Path, timeout: float = 900) -> tuple[int, str]:

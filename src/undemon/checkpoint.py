@@ -98,9 +98,24 @@ def _load_into(net: nn.Module, weights: Mapping[str, Tensor], path: Path, prefix
     """Strictly load ``weights``; a mismatch means the checkpoint is for another architecture."""
     try:
         net.load_state_dict(weights, strict=True)
-    except RuntimeError as err:
-        first_line = str(err).splitlines()[0] if str(err) else ""
-        raise DataError(path, f"'{prefix}.*' weights do not fit {type(net).__name__}: {first_line}") from None
+    except RuntimeError:
+        # torch's message spans a line per key; say what differs in one line.
+        expected = net.state_dict()
+        missing = [k for k in expected if k not in weights]
+        unexpected = [k for k in weights if k not in expected]
+        reshaped = [k for k in expected if k in weights and weights[k].shape != expected[k].shape]
+        parts = [
+            f"{len(keys)} {what} (e.g. {prefix}.{keys[0]})"
+            for keys, what in (
+                (missing, "missing"),
+                (unexpected, "unexpected"),
+                (reshaped, "of another shape"),
+            )
+            if keys
+        ]
+        raise DataError(
+            path, f"'{prefix}.*' weights do not fit {type(net).__name__}: {', '.join(parts)}"
+        ) from None
 
 
 def _dispnet(state_dict: Mapping[str, Tensor], hparams: Mapping[str, Any], path: Path) -> DispNet:

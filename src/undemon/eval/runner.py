@@ -321,6 +321,12 @@ def _eval_eigen(dispnet: nn.Module, job: _Job) -> _Result:
     )
     disps = processed if processed is not None else raw
     for i, (disp, gt, extra) in enumerate(zip(disps, gts, extras, strict=True)):
+        native = (int(extra["native_size"][0]), int(extra["native_size"][1]))
+        if gt.shape != native:
+            # A dense map has the size it was stored at: one of another size would be compared with a
+            # prediction resized to it, silently.
+            where = locations[i].dense_path if settings.gt_source == "dense" else locations[i].velo_path
+            raise DataError(where, f"GT map is {gt.shape[0]}x{gt.shape[1]}, expected {native[0]}x{native[1]}")
         gt_depth = torch.from_numpy(gt)
         focal, baseline = float(extra["native_focal"]), float(extra["baseline"])
         depth = disparity_to_depth_at_gt(disp, (gt_depth.shape[0], gt_depth.shape[1]), focal, baseline)
