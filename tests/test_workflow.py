@@ -229,9 +229,13 @@ def test_ckpt_path_is_the_templates_spelling_of_resume(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     (run_dir / "checkpoints").mkdir(parents=True)
     (run_dir / "checkpoints" / "last.ckpt").write_bytes(b"x")
+    (run_dir / ".hydra").mkdir()
+    (run_dir / ".hydra" / "overrides.yaml").write_text("- model=d\n")
     for value in (run_dir, run_dir / "checkpoints" / "last.ckpt"):
+        # The run's own overrides first, then the given ones (ckpt_path= turned into resume=).
         assert resume_argv(["train.py", f"ckpt_path={value}", "seed=1"]) == [
             "train.py",
+            "model=d",
             f"resume={run_dir}",
             "seed=1",
         ]
