@@ -275,11 +275,12 @@ def test_eval_cli_bad_checkpoint_is_one_line(repo_root: Path, tiny_dataset: Path
 PROTOCOL_RUNS = {
     "kitti_stereo/kitti": ("eval=kitti_stereo", "data=kitti_stereo", "data.root={root}/kitti_stereo",
                            "split={root}/kitti_stereo/test_files.txt"),
-    "kitti_stereo/synthetic": ("eval=kitti_stereo", "data.root={root}", "data.synthetic.preset=tiny"),
+    "kitti_stereo/synthetic": ("eval=kitti_stereo", "data=synthetic", "data.root={root}",
+                               "data.synthetic.preset=tiny"),
     # 4-frame snippets from a 3-frame PoseNet: chained, so they follow from the written trajectory.
-    "odometry/kitti": ("eval=odometry", "eval.snippet_length=4", "data=kitti_odom",
+    "odometry/kitti": ("eval=odometry", "eval.snippet_length=4", "data=kitti_odometry",
                        "data.root={root}/odometry", "split={root}/odometry/test_files_09.txt"),
-    "odometry/synthetic": ("eval=odometry", "eval.snippet_length=4", "data.root={root}",
+    "odometry/synthetic": ("eval=odometry", "eval.snippet_length=4", "data=synthetic", "data.root={root}",
                            "data.synthetic.preset=tiny"),
 }  # fmt: skip
 

@@ -61,7 +61,10 @@ def test_outputs_and_config_share_one_directory(runs: dict[str, Path], how: str)
     assert list((run_dir / "tensorboard").glob("events.out.tfevents.*")) and (run_dir / "train.log").is_file()
     # Nothing went to the default timestamped directory under paths.log_dir.
     assert not (run_dir.parent / "logs").exists()
-    assert f"{how}={run_dir}" in (run_dir / ".hydra" / "overrides.yaml").read_text()
+    # The override that named the directory is recorded there (Hydra keeps its own hydra.* overrides in
+    # hydra.yaml, the others in overrides.yaml).
+    recorded = "hydra.yaml" if how.startswith("hydra.") else "overrides.yaml"
+    assert f"{how}={run_dir}" in (run_dir / ".hydra" / recorded).read_text()
 
 
 @pytest.mark.slow
@@ -102,8 +105,14 @@ def test_resume_composes_the_runs_config_and_survives_a_truncated_last_checkpoin
         assert results[how]["run_dir"] == str(runs[how])
 
     assert results["damaged"]["resumed_from"] == str(best) and results["damaged"]["steps"] == RESUMED_STEPS
-    warnings = [line for line in outputs["damaged"].splitlines() if "WARNING" in line and str(last) in line]
+    warnings = [
+        line
+        for line in outputs["damaged"].splitlines()
+        if "WARNING" in line and f"cannot resume from {last}" in line
+    ]
     assert len(warnings) == 1 and "truncated" in warnings[0], outputs["damaged"][-3000:]
+    # Set aside, not deleted: the run's new last.ckpt takes its name (not Lightning's last-v1.ckpt).
+    assert (last.parent / "last.ckpt.damaged").is_file() and not (last.parent / "last-v1.ckpt").exists()
     assert f"continuing from {best} instead" in outputs["damaged"]
     assert_same_weights(last, runs["paths.output_dir"] / "checkpoints" / "last.ckpt")
 

@@ -64,6 +64,9 @@ LAST_CKPT = "last.ckpt"
 OVERRIDES_FILE = "overrides.yaml"
 #: Overrides that must not be replayed when resuming (they would start another run or sweep).
 _NOT_REPLAYED = ("resume", "hparams_search", "hydra")
+#: Nor the old run's directory: a resumed run continues in the directory ``resume=`` names, also when the
+#: run folder was copied or moved since.
+_NOT_REPLAYED_KEYS = ("paths.output_dir",)
 
 
 # ------------------------------------------------------------------------------------------ resume
@@ -77,9 +80,9 @@ def resume_argv(argv: Sequence[str]) -> list[str]:
 
     The resumed run's own overrides (``RUN_DIR/.hydra/overrides.yaml``) are replayed before the given
     ones, so the same config is composed (model, data, steps, seed ...) and the new ones win; ``resume``,
-    ``hparams_search`` and ``hydra.*`` overrides of the old run are dropped. The run directory itself
-    comes from the ``undemon_run_dir`` resolver of ``conf/hydra/default.yaml``. Without a ``resume=``
-    argument, or in multirun mode, ``argv`` is returned unchanged.
+    ``hparams_search``, ``hydra.*`` and ``paths.output_dir`` overrides of the old run are dropped. The
+    run directory itself comes from the ``undemon_run_dir`` resolver of ``conf/hydra/default.yaml``.
+    Without a ``resume=`` argument, or in multirun mode, ``argv`` is returned unchanged.
 
     Raises:
         ConfigError: (key ``resume``) if RUN_DIR does not exist, has no checkpoint, or lacks the config
@@ -108,7 +111,12 @@ def resume_argv(argv: Sequence[str]) -> list[str]:
             "composed again (copy the run's .hydra/ folder there)",
         )
     loaded = OmegaConf.load(overrides_file)
-    old = [str(o) for o in loaded if _override_key(str(o)).split(".")[0] not in _NOT_REPLAYED]
+    old = [
+        str(o)
+        for o in loaded
+        if _override_key(str(o)).split(".")[0] not in _NOT_REPLAYED
+        and _override_key(str(o)) not in _NOT_REPLAYED_KEYS
+    ]
     return [argv[0], *old, *args]
 
 
@@ -173,9 +181,23 @@ def _resume_checkpoint(cfg: DictConfig, out_dir: Path) -> str | None:
     chosen, rejected = choose_resume_checkpoint(preferred)
     for path, reason in rejected:
         log.warning("cannot resume from %s: %s", path, reason)
+        _set_aside(path)
     if rejected:
         log.warning("continuing from %s instead, the newest intact checkpoint", chosen)
     return str(chosen)
+
+
+def _set_aside(path: Path) -> None:
+    """Rename a damaged checkpoint to ``<name>.damaged`` (kept for inspection): left in place, it would make
+    Lightning write the run's next last checkpoint as ``last-v1.ckpt`` beside it."""
+    if not path.is_file():
+        return
+    aside = path.with_name(path.name + ".damaged")
+    try:
+        path.replace(aside)
+    except FileNotFoundError:
+        return  # another rank of this run set it aside first
+    log.warning("renamed %s to %s", path, aside.name)
 
 
 def _check_run_dir(out_dir: Path) -> None:
