@@ -23,8 +23,9 @@ defaults:
   - callbacks: default
   - paths: default
   - hydra: default
-  # The recipe: sizes, steps, lr for the chosen data (conf/experiment/).
-  - experiment: synthetic
+  # The recipe of the chosen data, conf/experiment/<data>.yaml (the synthetic world's, the stereo
+  # folder's; KITTI's are the schema's paper defaults). An experiment named on the command line wins.
+  - experiment: ${data}
   # Sweeps (`hparams_search=ablation`, `hparams_search=optuna`), off by default.
   - hparams_search: null
   # Debugging runs (`debug=fast_dev_run`, `limit`, `overfit`, `profiler`, `default`), off by default.

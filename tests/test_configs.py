@@ -172,6 +172,41 @@ def test_start_up_validation_names_the_key(compose_train, overrides: list[str], 
     assert key in str(info.value)
 
 
+def test_each_data_group_brings_its_recipe(compose_train, tmp_path: Path) -> None:
+    """The experiment follows the data (``experiment: ${data}``): the synthetic world's recipe applies to
+    it alone, so another data group gets none of its values (issue 16: ``data.synthetic`` leaked into a
+    stereo folder's data node)."""
+    rig = tmp_path / "rig"
+    (rig / "left").mkdir(parents=True)
+    cfg = compose_train("data=stereo_folder", f"data.root={rig}")
+    assert cfg.hydra.runtime.choices.experiment == "stereo_folder"
+    assert cfg.data.synthetic is None and cfg.data.mode == "stereo_folder" and cfg.data.num_frames == 1
+    assert cfg.data.train_split is None and cfg.data.test_split is None
+    # A model that suits any folder (no PoseNet); no ground truth, so validation pairs (if any) rank
+    # checkpoints by their reconstruction loss.
+    assert cfg.model.name == "d_dis" and list(cfg.model.nets) == ["dispnet", "disnet"]
+    assert cfg.callbacks.model_checkpoint.monitor == "val/recon_bis"
+    assert cfg.optimized_metric == "val/recon_bis"
+    validate_train_config(cfg)
+    # The command line still picks the model, e.g. for a video sequence.
+    cfg = compose_train("data=stereo_folder", "model=d_dis_p", "data.num_frames=3")
+    assert cfg.model.name == "d_dis_p" and cfg.data.num_frames == 3
+    validate_train_config(cfg)
+    # KITTI gets the schema's paper defaults, not the 64x128 synthetic recipe.
+    cfg = compose_train("data=kitti_eigen")
+    assert cfg.hydra.runtime.choices.experiment == "kitti_eigen"
+    assert (cfg.data.height, cfg.data.width) == (256, 512) and cfg.model.optim.lr == pytest.approx(1e-4)
+    assert cfg.data.synthetic is None and cfg.data.augment.enabled and cfg.model.init_disp is None
+    # An experiment named on the command line replaces the data's recipe; a misspelt one fails.
+    assert compose_train("experiment=smoke").data.synthetic.preset == "tiny"
+    with pytest.raises(ConfigCompositionException, match="experiment/smok"):
+        compose_train("experiment=smok")
+
+
+def test_every_data_group_has_a_recipe() -> None:
+    assert set(_options("data")) <= set(_options("experiment"))
+
+
 def test_stereo_only_models_accept_single_frames(compose_train) -> None:
     for model in ("d", "d_dis"):
         validate_train_config(compose_train(f"model={model}", "data.num_frames=1"))

@@ -3,13 +3,7 @@
 # for a 2-core CPU. One line per departure from the paper's recipe (experiment=paper_kitti); the
 # measurement behind each is in docs/results.md §1.5. The loss, its weights, the lr schedule shape
 # (halved at 3/5 and 4/5) and the nets are the paper's.
-defaults:
-  - override /data: synthetic
-  - override /model: d_dis_p
-
 data:
-  synthetic:
-    preset: default
   height: 64       # 64x128 instead of 256x512: 16x fewer pixels per step
   width: 128
   batch_size: 8    # monodepth's 8; the paper states none, paper_kitti takes UnDEMoN v1's 4

@@ -614,7 +614,9 @@ def cpu_precision() -> str:
 
 
 #: The validation metric that ranks checkpoints, by ``data.mode``: odometry data has GT poses, not depth.
-VAL_MONITORS: dict[str, str] = {"odometry": "val/ate_aligned"}
+#: A stereo folder has no ground truth: its validation pairs (``data.val_split``) rank checkpoints by
+#: their reconstruction loss; without them only ``last.ckpt`` is written, at the end of training.
+VAL_MONITORS: dict[str, str] = {"odometry": "val/ate_aligned", "stereo_folder": "val/recon_bis"}
 DEFAULT_VAL_MONITOR = "val/abs_rel"
 
 

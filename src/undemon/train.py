@@ -493,13 +493,20 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         "tensorboard_dir": tb_dir,
         "resumed_from": resume_ckpt,
     }
-    if cfg.test:
+    mode = datamodule.config.mode
+    if cfg.test and datamodule.split_path("test") is None:
+        # A stereo folder has no test split unless data.test_split names one: nothing to test on.
+        result["not_tested"] = f"{mode} data without data.test_split has no test split"
+        log.info(
+            "not tested: %s (eval.py evaluates a checkpoint on a folder with disp/)", result["not_tested"]
+        )
+    elif cfg.test:
         ckpt_path = best if cfg.test_ckpt == "best" and best else None
         result["tested_ckpt"] = ckpt_path or _final_weights(trainer, last, result["steps"])
         trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
         result["test"] = _stage_metrics(trainer.callback_metrics, "test")
-        # The train-set-mean row is a depth baseline: odometry data has no depth to average.
-        if cfg.baseline and trainer.is_global_zero and datamodule.config.mode != "odometry":
+        # The train-set-mean row is a depth baseline: odometry data and stereo folders have no depth.
+        if cfg.baseline and trainer.is_global_zero and mode not in ("odometry", "stereo_folder"):
             datamodule.setup("fit")
             datamodule.setup("test")
             result["baseline"] = train_set_mean_baseline(

@@ -1,0 +1,3 @@
+# @package _global_
+# The recipe of data=kitti_stereo: the schema's defaults, which are the paper's (experiment=paper_kitti adds
+# its seed and the GPU trainer). Picked by conf/train.yaml for this data group.
