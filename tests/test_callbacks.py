@@ -4,6 +4,7 @@ is read back to check what a user would see in TensorBoard."""
 from __future__ import annotations
 
 import csv
+import io
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -213,6 +214,64 @@ def test_event_file_has_curves_layout_grids_and_metric_table(tmp_path: Path) -> 
 
     # The every-2nd-validation grids only exist at the second validation.
     assert [e.step for e in acc.Images("every2/left")] == [4]
+
+
+class _NoValidationData(pl.LightningDataModule):
+    """Training batches and an empty validation list, as KittiDataModule gives for a stereo folder."""
+
+    def train_dataloader(self) -> DataLoader:
+        return _loader(2 * BATCH)
+
+    def val_dataloader(self) -> list:
+        return []
+
+
+@pytest.mark.parametrize("every", [None, 1])
+def test_without_validation_the_grids_show_a_fixed_training_batch(tmp_path: Path, every: int | None) -> None:
+    logger = TensorBoardLogger(tmp_path, name="tb")
+    trainer = pl.Trainer(
+        default_root_dir=tmp_path,
+        accelerator="cpu",
+        max_epochs=2,
+        limit_train_batches=2,
+        logger=logger,
+        callbacks=[ImageGrids(max_images=2, train_every_n_steps=every)],
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        log_every_n_steps=1,
+    )
+    model = FakeUnDEMoN()
+    trainer.fit(model, datamodule=_NoValidationData())
+    acc = _events(logger.log_dir)
+    assert set(acc.Tags()["images"]) == {"train_images/left", "train_images/right", "train_images/temporal"}
+    # Each training epoch end (val_check_interval is a fraction of the epoch), or every step; the final
+    # step once.
+    steps = [2, 4] if every is None else [1, 2, 3, 4]
+    assert [e.step for e in acc.Images("train_images/left")] == steps
+    assert "DISNet reconstruction" in _text(acc, "train_images/legend")[0][1]
+    # The fixed batch is the first samples of the training set, not augmented: row 0 is their left view.
+    first = torch.stack([s["left"] for s in _loader(2 * BATCH).dataset[:2]])
+    image = acc.Images("train_images/left")[-1]
+    assert (image.height, image.width) == (6 * (H + 2) + 2, 2 * (W + 2) + 2)
+    decoded = _decode_png(image.encoded_image_string)
+    torch.testing.assert_close(decoded[:, 2 : 2 + H, 2 : 2 + W], first[0], atol=1 / 255, rtol=0)
+    torch.testing.assert_close(decoded[:, 2 : 2 + H, W + 4 : 2 * W + 4], first[1], atol=1 / 255, rtol=0)
+
+
+def test_with_validation_no_training_grids_are_logged(tmp_path: Path) -> None:
+    logger = TensorBoardLogger(tmp_path, name="tb")
+    _fit(tmp_path, FakeUnDEMoN(), [ImageGrids(max_images=2, train_every_n_steps=1)], logger)
+    assert {t.split("/")[0] for t in _events(logger.log_dir).Tags()["images"]} == {"val_images"}
+
+
+def _decode_png(data: bytes) -> Tensor:
+    import numpy as np
+    from PIL import Image
+
+    with Image.open(io.BytesIO(data)) as img:
+        array = np.asarray(img.convert("RGB"), dtype=np.float32) / 255.0
+    return torch.from_numpy(array).permute(2, 0, 1)
 
 
 def test_nothing_is_written_off_global_rank_zero(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -2,7 +2,7 @@
 
 - :class:`ReconstructionCurves`: one chart of the BIS, DISNet and combined appearance losses (Figure 5).
 - :class:`ImageGrids`: target view, BIS and DISNet reconstructions, colour-mapped disparity and error maps
-  of a fixed validation batch (Figures 4 and 6).
+  of a fixed validation batch, or of a fixed training batch in a fit without validation (Figures 4, 6).
 - :class:`MetricTable`: the depth metrics of every validation (and test) as a markdown table in
   TensorBoard and as ``metrics_table.csv`` / ``.md`` in the run folder.
 - :class:`StepProgress`: the progress bar (or plain log lines off a terminal) over the whole run's steps.
@@ -169,20 +169,36 @@ def _colorize_shared(errors: Sequence[Tensor], cmap: str) -> list[Tensor]:
     return [colorize(e, vmin=0.0, vmax=vmax, cmap=cmap) for e in errors]
 
 
-class ImageGrids(pl.Callback):
-    """Every ``every_n_epochs`` validations, log reconstruction grids of a fixed validation batch.
+def has_validation(trainer: pl.Trainer) -> bool:
+    """Whether this fit validates at all: a validation loader with at least one batch (known from
+    ``on_train_start``, when Lightning has set the validation loader up)."""
+    batches = trainer.num_val_batches
+    total = sum(batches) if isinstance(batches, list) else batches
+    return bool(trainer.enable_validation) and total > 0
 
-    The first validation batch (from the sanity check when there is one) is cached on the CPU, so every
-    grid shows the same scenes and their improvement over training can be followed. The grids
-    (:func:`reconstruction_grids`) go to TensorBoard as ``<tag_prefix>/left``, ``/right`` and, with a
-    PoseNet, ``/temporal``, at the trainer's global step; a text ``<tag_prefix>/legend`` names the rows.
+
+class ImageGrids(pl.Callback):
+    """Log reconstruction grids of a fixed batch: of validation every ``every_n_epochs`` validations,
+    or, in a fit without validation (a stereo folder without ``val_split``, ``limit_val_batches=0``), of
+    training every ``train_every_n_steps`` optimizer steps and at the end of training.
+
+    With validation, the first validation batch (from the sanity check when there is one) is cached on
+    the CPU, so every grid shows the same scenes and their improvement over training can be followed.
+    Without it, the fixed batch is the first ``max_images`` samples of the training set, collated by the
+    training loader and not augmented (the same images after a resume). The grids
+    (:func:`reconstruction_grids`) go to TensorBoard as ``<prefix>/left``, ``/right`` and, with a
+    PoseNet, ``/temporal``, at the trainer's global step; a text ``<prefix>/legend`` names the rows.
+    ``<prefix>`` is ``tag_prefix`` for validation grids and ``train_tag_prefix`` for training grids.
 
     Args:
         every_n_epochs: log after validations number N, 2N, … (the sanity check does not count). Counted
             per validation run, so it also works with ``val_check_interval`` validations inside an epoch.
         max_images: samples (columns) per grid.
-        tag_prefix: TensorBoard tag prefix.
+        tag_prefix: TensorBoard tag prefix of the validation grids.
         disp_cmap, error_cmap: colour maps (:data:`undemon.viz.CMAPS`).
+        train_every_n_steps: without validation, log every N optimizer steps; ``None`` = at the
+            trainer's ``val_check_interval`` when that is a step count, else at each training epoch end.
+        train_tag_prefix: TensorBoard tag prefix of the training grids.
 
     The LightningModule must provide ``reconstruct(batch) -> dict[str, Tensor]`` (see
     :func:`reconstruction_grids` for the keys).
@@ -195,19 +211,29 @@ class ImageGrids(pl.Callback):
         tag_prefix: str = "val_images",
         disp_cmap: str = "magma",
         error_cmap: str = "turbo",
+        train_every_n_steps: int | None = None,
+        train_tag_prefix: str = "train_images",
     ) -> None:
         if every_n_epochs < 1 or max_images < 1:
             raise ValueError(
                 f"every_n_epochs and max_images must be >= 1, got {every_n_epochs}, {max_images}"
             )
+        if train_every_n_steps is not None and train_every_n_steps < 1:
+            raise ValueError(f"train_every_n_steps must be >= 1 or None, got {train_every_n_steps}")
         self.every_n_epochs = every_n_epochs
         self.max_images = max_images
         self.tag_prefix = tag_prefix
         self.disp_cmap = disp_cmap
         self.error_cmap = error_cmap
+        self.train_every_n_steps = train_every_n_steps
+        self.train_tag_prefix = train_tag_prefix
         self._batch: Any = None
         self._validations = 0
-        self._legend_written = False
+        self._legend_written: set[str] = set()
+        # Set in on_train_start: the fixed training batch when the fit does not validate, else None.
+        self._train_batch: Any = None
+        self._train_every: int | None = None
+        self._last_train_step = -1
 
     def setup(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
         # Fail at start-up rather than after the first validation epoch.
@@ -215,6 +241,8 @@ class ImageGrids(pl.Callback):
             raise TypeError(
                 f"ImageGrids needs {type(pl_module).__name__}.reconstruct(batch) -> dict[str, Tensor]"
             )
+
+    # ---- validation grids --------------------------------------------------------------------------
 
     def on_validation_batch_end(
         self,
@@ -239,19 +267,74 @@ class ImageGrids(pl.Callback):
             return
         # Counted on every rank, so the count is the same everywhere and in a checkpoint from any rank.
         self._validations += 1
+        if self._validations % self.every_n_epochs or self._batch is None:  # no batch: limit_val_batches=0
+            return
+        self._log(trainer, pl_module, self._batch, self.tag_prefix)
+
+    # ---- training grids (fits without validation) -------------------------------------------------
+
+    def on_train_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        self._train_batch = None
+        if has_validation(trainer) or not trainer.is_global_zero or _tensorboard(trainer) is None:
+            return
+        loader = trainer.train_dataloader
+        dataset = getattr(loader, "dataset", None)
+        if dataset is None or not hasattr(dataset, "__len__"):
+            rank_zero_warn("ImageGrids: the training loader has no sized dataset; no training grids")
+            return
+        samples = [dataset[i] for i in range(min(self.max_images, len(dataset)))]
+        self._train_batch = loader.collate_fn(samples)
+        every = self.train_every_n_steps
+        if every is None:
+            interval = trainer.val_check_interval
+            every = interval if isinstance(interval, int) and not isinstance(interval, bool) else None
+        self._train_every = every
+
+    def on_train_batch_end(
+        self,
+        trainer: pl.Trainer,
+        pl_module: pl.LightningModule,
+        outputs: STEP_OUTPUT,
+        batch: Any,
+        batch_idx: int,
+    ) -> None:
+        step = trainer.global_step
+        if self._train_batch is not None and self._train_every and step % self._train_every == 0:
+            self._log_train(trainer, pl_module)
+
+    def on_train_epoch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if self._train_batch is not None and self._train_every is None:
+            self._log_train(trainer, pl_module)
+
+    def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        # The final weights, unless the last step was just logged.
+        if self._train_batch is not None:
+            self._log_train(trainer, pl_module)
+
+    def _log_train(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if trainer.global_step != self._last_train_step:
+            self._last_train_step = trainer.global_step
+            self._log(trainer, pl_module, self._train_batch, self.train_tag_prefix)
+
+    # ---- writing -----------------------------------------------------------------------------------
+
+    def _log(self, trainer: pl.Trainer, pl_module: pl.LightningModule, batch: Any, prefix: str) -> None:
         writer = _tensorboard(trainer)
-        if self._validations % self.every_n_epochs or not trainer.is_global_zero or writer is None:
+        if not trainer.is_global_zero or writer is None:
             return
-        if self._batch is None:  # no validation batch (e.g. limit_val_batches=0)
-            return
-        out = pl_module.reconstruct(move_data_to_device(self._batch, pl_module.device))  # type: ignore[operator]
+        was_training = pl_module.training
+        pl_module.eval()  # the reconstructions of the weights as they are, without dropout/BN updates
+        try:
+            out = pl_module.reconstruct(move_data_to_device(batch, pl_module.device))  # type: ignore[operator]
+        finally:
+            pl_module.train(was_training)
         grids = reconstruction_grids(out, self.max_images, self.disp_cmap, self.error_cmap)
         for name, grid in grids.items():
-            writer.add_image(f"{self.tag_prefix}/{name}", grid.cpu(), global_step=trainer.global_step)
-        if not self._legend_written:
+            writer.add_image(f"{prefix}/{name}", grid.cpu(), global_step=trainer.global_step)
+        if prefix not in self._legend_written:
             legend = _legend(out, self.disp_cmap, self.error_cmap)
-            writer.add_text(f"{self.tag_prefix}/legend", legend, global_step=trainer.global_step)
-            self._legend_written = True
+            writer.add_text(f"{prefix}/legend", legend, global_step=trainer.global_step)
+            self._legend_written.add(prefix)
 
     @property
     def state_key(self) -> str:
