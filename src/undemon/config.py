@@ -399,8 +399,13 @@ class PathsConfig:
 
 # ---------------------------------------------------------------------------------------------- eval
 #: Evaluation protocols (the ``eval`` config group) and the data mode each one reads.
-PROTOCOLS: tuple[str, ...] = ("eigen", "kitti_stereo", "odometry")
-PROTOCOL_MODES: dict[str, str] = {"eigen": "raw", "kitti_stereo": "kitti_stereo", "odometry": "odometry"}
+PROTOCOLS: tuple[str, ...] = ("eigen", "kitti_stereo", "odometry", "stereo_folder")
+PROTOCOL_MODES: dict[str, str] = {
+    "eigen": "raw",
+    "kitti_stereo": "kitti_stereo",
+    "odometry": "odometry",
+    "stereo_folder": "stereo_folder",
+}
 DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
 #: monodepth's fixed KITTI-2015 stereo baseline in metres (the per-image calibrations give 0.532-0.537).
 MD1_STEREO_BASELINE = 0.54
@@ -414,7 +419,8 @@ class EvalConfig(MetricsConfig):
     :class:`MetricsConfig`'s, the protocol validation uses during training.
 
     Attributes:
-        protocol: ``eigen`` | ``kitti_stereo`` | ``odometry`` (:data:`PROTOCOLS`).
+        protocol: ``eigen`` | ``kitti_stereo`` | ``odometry`` | ``stereo_folder`` (:data:`PROTOCOLS`;
+            ``stereo_folder``: EPE, bad-1/2/3 px and D1 against the folder's ``disp/``).
         gt_source: Eigen-split GT, ``lidar_x`` (the protocol: LiDAR-x depth) | ``camera_z`` | ``dense``.
         gt: deprecated spelling of ``gt_source``.
         save_predictions: write ``disparities.npy`` (and ``disparities_pp.npy``).

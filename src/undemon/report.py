@@ -22,6 +22,9 @@ from typing import Any, Final, Protocol
 DEPTH_METRIC_NAMES: Final[tuple[str, ...]] = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 #: KITTI 2015 stereo: the depth errors with D1-all (%) before the accuracies (the paper's Table 2).
 STEREO_METRIC_NAMES: Final[tuple[str, ...]] = (*DEPTH_METRIC_NAMES[:4], "d1_all", *DEPTH_METRIC_NAMES[4:])
+#: Disparity errors in pixels at GT resolution (a stereo folder with ``disp/``): end-point error, the
+#: percentages of pixels off by more than 1, 2, 3 px (Middlebury's bad-k) and KITTI's D1 (%).
+DISPARITY_METRIC_NAMES: Final[tuple[str, ...]] = ("epe", "bad1", "bad2", "bad3", "d1_all")
 #: Snippet pose errors: ATE after per-snippet scale alignment, metric ATE (m), rotation error (rad).
 POSE_METRIC_NAMES: Final[tuple[str, ...]] = ("ate_aligned", "ate_metric", "re")
 #: Whole-sequence odometry errors (:func:`undemon.eval.pose.sequence_metrics`): ATE after Sim(3) and SE(3)
@@ -46,6 +49,10 @@ METRIC_LABELS: Final[dict[str, str]] = {
     "rmse": "RMSE",
     "rmse_log": "RMSE log",
     "d1_all": "D1-all",
+    "epe": "EPE (px)",
+    "bad1": "bad-1px (%)",
+    "bad2": "bad-2px (%)",
+    "bad3": "bad-3px (%)",
     "a1": "δ<1.25",
     "a2": "δ<1.25²",
     "a3": "δ<1.25³",

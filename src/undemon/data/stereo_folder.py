@@ -10,6 +10,9 @@ Layout::
                                    baseline: 0.54    (m, required; right camera at +baseline along x)
                                    cx: 607.2         (px, optional, default (W - 1) / 2)
                                    cy: 185.2         (px, optional, default (H - 1) / 2)
+      disp/<stem>.png|.pfm|.npy  optional ground-truth left disparity in pixels at the native size,
+                                 named like the left image (its extension replaced): 8- or 16-bit PNG
+                                 (value = px), PFM or .npy float (0 or inf = unknown)
       train_files.txt ...        optional split lists: one left file name per line
 
 ``calib.txt`` uses the KITTI ``key: value`` syntax, ``calib.yaml`` YAML; exactly one of them must exist.
@@ -19,11 +22,13 @@ that order (``t+1`` for 2 frames, ``t-1, t+1`` for 3). Without a split list the 
 that have every neighbour (the first/last ``num_frames // 2`` frames serve only as sources); a split list
 naming a frame without neighbours is an error.
 
-Samples have the keys of :class:`undemon.data.datasets.KittiDataset` (no ground truth).
+Samples have the keys of :class:`undemon.data.datasets.KittiDataset`; with ``with_gt`` also ``gt_disp``
+(``H,W`` float32 px at the native size, 0 = unknown), as the KITTI 2015 dataset has it.
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -34,11 +39,14 @@ from torch.utils.data import Dataset
 
 from undemon.data.datasets import scale_intrinsics
 from undemon.errors import DataError
+from undemon.io import atomic_open
 from undemon.kitti.calib import read_calib_file
-from undemon.kitti.files import image_to_tensor, read_image, read_image_size
+from undemon.kitti.files import image_to_tensor, open_image, read_image, read_image_size
 from undemon.kitti.frames import source_offsets
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+#: Ground-truth disparity files of ``disp/``, by extension.
+DISPARITY_SUFFIXES = (".png", ".pfm", ".npy")
 _CALIB_KEYS = {"focal": True, "baseline": True, "cx": False, "cy": False}  # key -> required
 
 
@@ -88,6 +96,79 @@ def read_folder_calib(root: str | Path) -> dict[str, float]:
     return calib
 
 
+# ------------------------------------------------------------------------------ ground-truth disparity
+def write_pfm(path: str | Path, disparity: np.ndarray, durable: bool = True) -> None:
+    """A single-channel little-endian PFM (``Pf``, rows bottom to top) of ``(H, W)`` float values."""
+    values = np.asarray(disparity, dtype="<f4")
+    if values.ndim != 2:
+        raise ValueError(f"expected an (H, W) array, got shape {values.shape}")
+    header = f"Pf\n{values.shape[1]} {values.shape[0]}\n-1.0\n".encode("ascii")
+    with atomic_open(path, durable=durable) as handle:
+        handle.write(header + np.ascontiguousarray(values[::-1]).tobytes())
+
+
+def read_pfm(path: str | Path) -> np.ndarray:
+    """``(H, W)`` float32 of a single-channel PFM (Middlebury's format: ``Pf``, bottom-to-top rows).
+
+    Raises:
+        DataError: not a single-channel PFM, a malformed header or a truncated file.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise DataError(path, f"cannot read ({err})") from None
+    # Three whitespace-separated header fields after the magic, then exactly one whitespace byte.
+    match = re.match(rb"(P[fF])\s+(\d+)\s+(\d+)\s+([-+0-9.eE]+)\s", data)
+    if match is None:
+        raise DataError(path, "not a PFM file (expected 'Pf', width, height, scale)")
+    if match.group(1) != b"Pf":
+        raise DataError(path, "colour PFM ('PF'): a disparity needs one channel ('Pf')")
+    width, height, scale = int(match.group(2)), int(match.group(3)), float(match.group(4))
+    body = data[match.end() :]
+    if len(body) < 4 * width * height:
+        raise DataError(path, f"truncated: {len(body)} bytes of pixels for {width}x{height} floats")
+    values = np.frombuffer(body[: 4 * width * height], dtype="<f4" if scale < 0 else ">f4")
+    return values.reshape(height, width)[::-1].astype(np.float32)
+
+
+def read_disparity(path: str | Path) -> np.ndarray:
+    """``(H, W)`` float32 ground-truth disparity in pixels from a ``disp/`` file, unknown pixels as 0.
+
+    PNG: 8- or 16-bit single channel, value = pixels, 0 = unknown. PFM / ``.npy``: float, 0 or +inf =
+    unknown.
+
+    Raises:
+        DataError: an unreadable file, an unsupported extension or PNG mode, a NaN or a negative value.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".png":
+        img = open_image(path)
+        if img.mode not in ("L", "I;16", "I;16B", "I;16L", "I"):
+            raise DataError(
+                path, f"expected a single-channel 8- or 16-bit PNG (px), got PIL mode {img.mode!r}"
+            )
+        values = np.asarray(img, dtype=np.float32)
+    elif suffix == ".pfm":
+        values = read_pfm(path)
+    elif suffix == ".npy":
+        try:
+            values = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as err:
+            raise DataError(path, f"not a readable .npy array ({err})") from None
+        if values.ndim != 2 or not np.issubdtype(values.dtype, np.number):
+            raise DataError(path, f"expected an (H, W) numeric array, got {values.dtype} {values.shape}")
+        values = values.astype(np.float32)
+    else:
+        raise DataError(path, f"unsupported disparity file (expected {'/'.join(DISPARITY_SUFFIXES)})")
+    if np.isnan(values).any():
+        raise DataError(path, "disparity contains NaN (unknown pixels must be 0 or inf)")
+    if (values < 0).any():
+        raise DataError(path, f"negative disparity {float(values.min())} (pixels, 0 or inf = unknown)")
+    return np.where(np.isinf(values), 0.0, values).astype(np.float32)
+
+
 class StereoFolderDataset(Dataset):
     """Stereo pairs (and temporal snippets) from the folder layout in the module docstring.
 
@@ -95,7 +176,10 @@ class StereoFolderDataset(Dataset):
         root: the folder.
         height, width: network resolution.
         num_frames: 1, 2 or an odd number (temporal snippet length).
-        split_file: optional list of left file names (one per line); ``None`` = every usable frame.
+        split_file: optional list of left file names (one per line); ``None`` = every usable frame (with
+            ``with_gt``: every frame that has a ``disp/`` file, the others counted in
+            :attr:`num_without_gt`).
+        with_gt: add ``gt_disp`` to the samples; every sample needs its ``disp/`` file.
     """
 
     def __init__(
@@ -105,6 +189,7 @@ class StereoFolderDataset(Dataset):
         width: int,
         num_frames: int = 1,
         split_file: str | Path | None = None,
+        with_gt: bool = False,
     ) -> None:
         self.root = Path(root)
         self.size = (int(height), int(width))
@@ -115,6 +200,9 @@ class StereoFolderDataset(Dataset):
         position = {name: i for i, name in enumerate(self.frames)}
         margin_lo = -min(self.offsets, default=0)
         margin_hi = max(self.offsets, default=0)
+        self.with_gt = with_gt
+        #: Frames left out because they have no ground truth (``with_gt`` without a split list).
+        self.num_without_gt = 0
         if split_file is None:
             self.split_file: Path | None = None
             self.targets = list(range(margin_lo, len(self.frames) - margin_hi))
@@ -122,6 +210,16 @@ class StereoFolderDataset(Dataset):
                 raise DataError(
                     self.root / "left", f"{len(self.frames)} frames: too few for num_frames={num_frames}"
                 )
+            if with_gt:
+                with_disp = [t for t in self.targets if self.disparity_path(t) is not None]
+                if not with_disp:
+                    raise DataError(
+                        self.root / "disp",
+                        f"no ground-truth disparity for any of the {len(self.targets)} left images"
+                        f" ({'/'.join(DISPARITY_SUFFIXES)} files named like them)",
+                    )
+                self.num_without_gt = len(self.targets) - len(with_disp)
+                self.targets = with_disp
         else:
             self.split_file = Path(split_file)
             self.targets = self._parse_split(self.split_file, position, margin_lo, margin_hi)
@@ -177,6 +275,54 @@ class StereoFolderDataset(Dataset):
     def __len__(self) -> int:
         return len(self.targets)
 
+    @property
+    def names(self) -> list[str]:
+        """The left file name of every sample, in sample order."""
+        return [self.frames[t] for t in self.targets]
+
+    def disparity_path(self, frame: int) -> Path | None:
+        """The ``disp/`` file of frame ``frame`` (left file name, extension replaced), or ``None``.
+
+        Raises:
+            DataError: two candidates (e.g. ``x.png`` and ``x.pfm``).
+        """
+        stem = Path(self.frames[frame]).stem
+        found = [p for p in (self.root / "disp" / (stem + ext) for ext in DISPARITY_SUFFIXES) if p.is_file()]
+        if len(found) > 1:
+            raise DataError(found[1], f"two ground-truth files for {self.frames[frame]}: keep one of {found}")
+        return found[0] if found else None
+
+    def check_files(self) -> None:
+        """With ``with_gt``: every sample has its ``disp/`` file (images were listed at construction).
+
+        Raises:
+            DataError: naming the first missing ground-truth file.
+        """
+        if not self.with_gt:
+            return
+        for t in self.targets:
+            if self.disparity_path(t) is None:
+                stem = Path(self.frames[t]).stem
+                raise DataError(
+                    self.root / "disp" / f"{stem}.png",
+                    f"ground-truth disparity of {self.frames[t]} not found"
+                    f" ({'/'.join(DISPARITY_SUFFIXES)} named like the left image)",
+                )
+
+    def _gt_disp(self, frame: int, native: tuple[int, int]) -> Tensor:
+        path = self.disparity_path(frame)
+        if path is None:
+            self.check_files()  # raises, naming the missing file
+            raise AssertionError("unreachable")
+        disp = read_disparity(path)
+        if disp.shape != native:
+            raise DataError(
+                path,
+                f"disparity is {disp.shape[0]}x{disp.shape[1]} (HxW), expected {native[0]}x{native[1]}"
+                " like its left image",
+            )
+        return torch.from_numpy(disp)
+
     def intrinsics(self, native_size: tuple[int, int]) -> np.ndarray:
         """``(3,3)`` intrinsics at network resolution for images of native ``(H, W)``."""
         h, w = native_size
@@ -216,6 +362,8 @@ class StereoFolderDataset(Dataset):
         sample["index"] = torch.tensor(index, dtype=torch.int64)
         sample["native_size"] = torch.tensor(native, dtype=torch.int64)
         sample["native_focal"] = torch.tensor(self.calib["focal"], dtype=torch.float32)
+        if self.with_gt:
+            sample["gt_disp"] = self._gt_disp(t, native)
         return sample
 
     def camera(self, index: int) -> tuple[np.ndarray, tuple[int, int], float]:

@@ -2,7 +2,7 @@
 
 No Hydra in here: :func:`evaluate` takes the networks, the dataset root, the split file and an
 :class:`~undemon.config.EvalConfig`; :func:`run_from_config` builds those from ``eval.py``'s config.
-Three protocols:
+Four protocols:
 
 * ``eigen`` (KITTI raw, e.g. the 697 Eigen test images): GT from the Velodyne scans (cached per split) or
   the dense depth maps; DispNet's finest left disparity → depth with the calibration's focal and baseline
@@ -10,7 +10,9 @@ Three protocols:
 * ``kitti_stereo`` (KITTI 2015 ``training``): ``disp_noc_0`` GT → :class:`~undemon.eval.stereo.StereoMetrics`;
 * ``odometry``: PoseNet on every n-frame window of each sequence → snippet ATE / RE
   (:class:`~undemon.eval.pose.PoseMetrics`) and the chained full trajectory, with its whole-sequence
-  errors (:func:`~undemon.eval.pose.sequence_metrics`).
+  errors (:func:`~undemon.eval.pose.sequence_metrics`);
+* ``stereo_folder`` (your own rig, :mod:`undemon.data.stereo_folder` with ``disp/``): ground-truth
+  disparity in pixels → EPE, bad-1/2/3 px and D1 (:class:`~undemon.eval.stereo.DisparityMetrics`).
 
 Files written into ``output_dir`` (each atomically, and only once every number has been computed, so a
 failing run leaves none of them): ``eval_metrics.json`` (metrics, counts, split file, data root, every
@@ -42,6 +44,7 @@ from undemon.checkpoint import build_nets
 from undemon.config import PROTOCOL_MODES, DataConfig, EvalConfig, to_dataclass
 from undemon.data.datamodule import dataset_root, prepare_synthetic_world, split_path
 from undemon.data.datasets import KittiRawDataset, KittiStereo2015Dataset, collate
+from undemon.data.stereo_folder import StereoFolderDataset
 from undemon.errors import ConfigError, DataError
 from undemon.eval.metrics import DepthMetrics
 from undemon.eval.pose import (
@@ -58,7 +61,7 @@ from undemon.eval.pose import (
     write_tum_trajectory,
 )
 from undemon.eval.published import PublishedRow, published_rows
-from undemon.eval.stereo import StereoMetrics
+from undemon.eval.stereo import DisparityMetrics, StereoMetrics
 from undemon.geometry import pose_vec_to_mat
 from undemon.inference import disparity_to_depth_at_gt, predict_disparity, resolve_device
 from undemon.io import atomic_open, atomic_write_bytes
@@ -69,6 +72,7 @@ from undemon.kitti.lidar import GtLocation, cached_gt_depths, ground_truth_depth
 from undemon.kitti.splits import SplitEntry, parse_split_file
 from undemon.report import (
     DEPTH_METRIC_NAMES,
+    DISPARITY_METRIC_NAMES,
     POSE_METRIC_NAMES,
     SEQUENCE_METRIC_NAMES,
     STEREO_METRIC_NAMES,
@@ -254,7 +258,9 @@ class _Job:
     """The inputs every protocol needs."""
 
     root: Path
-    split_file: Path
+    #: ``None`` only for a stereo folder evaluated on every pair with ground truth.
+    split_file: Path | None
+    #: The parsed split lines (empty for a stereo folder, whose lists are plain file names).
     entries: list[SplitEntry]
     size: tuple[int, int]
     image_ext: ImageExt
@@ -263,7 +269,7 @@ class _Job:
 
 
 def _model_pass(
-    dispnet: nn.Module, dataset: KittiRawDataset | KittiStereo2015Dataset, job: _Job
+    dispnet: nn.Module, dataset: KittiRawDataset | KittiStereo2015Dataset | StereoFolderDataset, job: _Job
 ) -> tuple[Tensor, Tensor | None, list[dict[str, Any]]]:
     """:func:`predict_disparities` over ``dataset`` (files checked first), timed as ``model_pass``."""
     dataset.check_files()
@@ -303,6 +309,7 @@ def _disparity_result(
 
 def _eval_eigen(dispnet: nn.Module, job: _Job) -> _Result:
     settings = job.settings
+    assert job.split_file is not None
     started = time.perf_counter()
     locations = [GtLocation.from_entry(job.root, entry) for entry in job.entries]
     if settings.gt_cache_dir is not None:
@@ -384,8 +391,35 @@ def _eval_stereo(dispnet: nn.Module, job: _Job) -> _Result:
     )
 
 
+def _eval_stereo_folder(dispnet: nn.Module, job: _Job) -> _Result:
+    dataset = StereoFolderDataset(job.root, *job.size, split_file=job.split_file, with_gt=True)
+    raw, processed, extras = _model_pass(dispnet, dataset, job)
+
+    started = time.perf_counter()
+    metric = DisparityMetrics(keep_per_image=True)
+    disps = processed if processed is not None else raw
+    for i, (disp, extra) in enumerate(zip(disps, extras, strict=True)):
+        metric.update([disp], [extra["gt_disp"]], index=[i])
+    metrics = _numbers(metric.compute())
+    job.timing["evaluation"] = time.perf_counter() - started
+
+    rows = [{**row, "image": name} for row, name in zip(metric.per_image(), dataset.names, strict=True)]
+    # Without a split list the pairs without a disp/ file are left out: the report counts them.
+    counts = {**metric.counts(), "num_without_gt": dataset.num_without_gt}
+    return _disparity_result(
+        job,
+        metrics,
+        counts,
+        _csv_writer(rows, ["index", "image", *DISPARITY_METRIC_NAMES]),
+        (raw, processed),
+        (),
+        DISPARITY_METRIC_NAMES,
+    )
+
+
 def _eval_odometry(posenet: nn.Module, job: _Job) -> _Result:
     settings, length = job.settings, job.settings.snippet_length
+    assert job.split_file is not None
     missing = evo_missing_reason() if settings.sequence_metrics else None
     if missing:
         raise ConfigError("eval.sequence_metrics", f"{missing} (or set eval.sequence_metrics=false)")
@@ -509,7 +543,7 @@ def _warn_undefined(sequence: str, values: Mapping[str, Any], lengths: Sequence[
 def evaluate(
     dispnet: nn.Module | None,
     dataset_root: str | Path,
-    split_file: str | Path,
+    split_file: str | Path | None,
     settings: EvalConfig,
     output_dir: str | Path,
     *,
@@ -521,10 +555,12 @@ def evaluate(
     """Run the model pass and the protocol's metrics, then write the result files into ``output_dir``.
 
     Args:
-        dispnet: the depth network (``eigen``/``kitti_stereo``).
+        dispnet: the depth network (``eigen``/``kitti_stereo``/``stereo_folder``).
         dataset_root: the folder the split's lines are relative to (KITTI raw root, the KITTI 2015 root
-            holding ``training/``, the odometry root holding ``sequences/`` and ``poses/``).
-        split_file: the split list (monodepth2, monodepth or odometry format).
+            holding ``training/``, the odometry root holding ``sequences/`` and ``poses/``, the stereo
+            folder).
+        split_file: the split list (monodepth2, monodepth or odometry format; a stereo folder's list of
+            left file names, or ``None`` for every pair of the folder with ground truth).
         settings: the protocol settings.
         output_dir: where the files go (created).
         posenet: the pose network (``odometry``).
@@ -539,22 +575,33 @@ def evaluate(
         DataError / ConfigError: bad input, named by file or key; no file is written then.
     """
     settings.validate()
-    root, split_file = Path(dataset_root), Path(split_file)
+    root = Path(dataset_root)
+    split = None if split_file is None else Path(split_file)
     net = posenet if settings.protocol == "odometry" else dispnet
     if net is None:
         needed = "PoseNet" if settings.protocol == "odometry" else "DispNet"
         raise ConfigError("eval.protocol", f"{settings.protocol} needs a {needed}")
-    job = _Job(root, split_file, parse_split_file(split_file), size, image_ext, settings, {})
-    runners = {"eigen": _eval_eigen, "kitti_stereo": _eval_stereo, "odometry": _eval_odometry}
+    folder = settings.protocol == "stereo_folder"
+    if split is None and not folder:
+        raise ConfigError("split", f"eval.protocol={settings.protocol} needs a split file")
+    entries = [] if folder or split is None else parse_split_file(split)
+    job = _Job(root, split, entries, size, image_ext, settings, {})
+    runners = {
+        "eigen": _eval_eigen,
+        "kitti_stereo": _eval_stereo,
+        "odometry": _eval_odometry,
+        "stereo_folder": _eval_stereo_folder,
+    }
     result = runners[settings.protocol](net, job)
 
+    evaluated = result.counts.get("num_images", 0) + result.counts.get("num_skipped", 0)
     report: dict[str, Any] = {
         "protocol": settings.protocol,
         "metrics": result.metrics,
         "counts": result.counts,
-        "split_file": str(split_file.resolve()),
+        "split_file": None if split is None else str(split.resolve()),
         "data_root": str(root.resolve()),
-        "num_split_lines": len(job.entries),
+        "num_split_lines": evaluated if folder else len(job.entries),
         "model_size": list(size),
         "settings": asdict(settings),
         **({"info": dict(info)} if info else {}),
@@ -563,7 +610,10 @@ def evaluate(
     if settings.protocol == "odometry":
         report["table"] = result.rows
     report.update(result.report)
-    title = f"# {settings.protocol} evaluation: {len(job.entries)} lines of {split_file.name}\n\n"
+    if split is None:
+        title = f"# {settings.protocol} evaluation: {evaluated} pairs of {root} with ground truth\n\n"
+    else:
+        title = f"# {settings.protocol} evaluation: {report['num_split_lines']} lines of {split.name}\n\n"
     table = title + comparison_table(result.rows, published=result.published, columns=result.columns)
     table += result.markdown
     files = {
@@ -610,17 +660,23 @@ def run_from_config(cfg: DictConfig | Mapping[str, Any], output_dir: str | Path)
     Without ``data`` (``null``, the default), the data the checkpoint was trained on is evaluated: its data
     config is in the checkpoint's ``hyper_parameters['data']`` (a checkpoint written before that was
     stored is a ConfigError naming ``data``). The data mode follows the protocol: the synthetic world has
-    all three datasets, so synthetic data switches to the protocol's mode; real data must already be in
-    that mode (``data=kitti_stereo`` for ``eval=kitti_stereo``). The split comes from the config alone;
-    the synthetic world is generated only when it is missing (it is the data to evaluate).
+    the three KITTI datasets, so synthetic data switches to the protocol's mode; real data must already be
+    in that mode (``data=kitti_stereo`` for ``eval=kitti_stereo``, a stereo folder for
+    ``eval=stereo_folder``). The split comes from the config alone (a stereo folder without one: every
+    pair with ground truth); the synthetic world is generated only when it is missing (it is the data to
+    evaluate). A ``data`` given in the config is checked against the protocol before the checkpoint is
+    read.
     """
     settings: EvalConfig = to_dataclass(cfg["eval"], EvalConfig, "eval")
     settings.validate()
     checkpoint = Path(cfg["ckpt_path"])
     data_node = cfg.get("data")
     changes = _plain(cfg.get("data_overrides") or {})
-    # Checked before the checkpoint is read: a mistyped data key fails at once.
-    to_dataclass(data_node if data_node is not None else changes, DataConfig, "data")
+    # Checked before the checkpoint is read: a mistyped data key or a data/protocol mismatch fails at once.
+    if data_node is not None:
+        _data_for_protocol(to_dataclass(data_node, DataConfig, "data"), settings.protocol)
+    else:
+        to_dataclass(changes, DataConfig, "data")
     dispnet, posenet, hparams = build_nets(checkpoint, need_posenet=settings.protocol == "odometry")
     data_source = "config"
     if data_node is None:
@@ -632,18 +688,12 @@ def run_from_config(cfg: DictConfig | Mapping[str, Any], output_dir: str | Path)
                 "stored it): name the data, e.g. data=synthetic or data=kitti_eigen data.root=DIR",
             )
         data_node = OmegaConf.merge(_plain(stored), changes)
-    data: DataConfig = to_dataclass(data_node, DataConfig, "data")
-    mode = PROTOCOL_MODES[settings.protocol]
-    if data.synthetic is not None:
-        data.mode = mode
-    data.validate()
-    if data.mode != mode:
-        raise ConfigError(
-            "data.mode", f"eval.protocol={settings.protocol} reads {mode} data, but data.mode={data.mode}"
-        )
+    data = _data_for_protocol(to_dataclass(data_node, DataConfig, "data"), settings.protocol)
+    mode = data.mode
     data.height, data.width = int(hparams["height"]), int(hparams["width"])
     split = cfg.get("split") or split_path(data, "test")
-    if split is None:
+    # A stereo folder without a test list: every pair that has a disp/ file.
+    if split is None and mode != "stereo_folder":
         raise ConfigError("split", f"{mode} data has no default test split: set split=<split file>")
     prepare_synthetic_world(data)
     info = {
@@ -663,3 +713,28 @@ def run_from_config(cfg: DictConfig | Mapping[str, Any], output_dir: str | Path)
         image_ext=cast(ImageExt, data.image_ext),  # validated by DataConfig
         info=info,
     )
+
+
+def _data_for_protocol(data: DataConfig, protocol: str) -> DataConfig:
+    """``data`` in the protocol's mode (the synthetic world switches to it), validated.
+
+    Raises:
+        ConfigError: a stereo-folder protocol on the synthetic world, or real data in another mode than
+            the protocol reads (naming the protocol that reads it).
+    """
+    mode = PROTOCOL_MODES[protocol]
+    if data.synthetic is not None:
+        if mode == "stereo_folder":
+            raise ConfigError(
+                "data", "eval=stereo_folder evaluates a folder of your own: data=stereo_folder data.root=DIR"
+            )
+        data.mode = mode
+    data.validate()
+    if data.mode != mode:
+        hint = [f"eval={p}" for p, m in PROTOCOL_MODES.items() if m == data.mode]
+        raise ConfigError(
+            "data.mode",
+            f"eval.protocol={protocol} reads {mode} data, but data.mode={data.mode}"
+            + (f" ({hint[0]} evaluates that)" if hint else ""),
+        )
+    return data

@@ -1,10 +1,14 @@
-"""KITTI 2015 stereo-split evaluation (200 ``training`` images, ``disp_noc_0`` GT): D1-all + depth errors.
+"""Stereo evaluation against ground-truth disparity: the KITTI 2015 split and your own stereo folder.
 
-MD1 protocol (``docs/evaluation_protocol.md`` §2): the predicted left disparity (fraction of
-width, model resolution) is resized bilinearly to the GT size and multiplied by the GT width; valid pixels
-are ``gt_disp > 0`` (no depth mask); depth = ``f·B / disparity`` for both prediction and GT; the predicted
+KITTI 2015 stereo split (200 ``training`` images, ``disp_noc_0`` GT; :class:`StereoMetrics`), MD1
+protocol (``docs/evaluation_protocol.md`` §2): the predicted left disparity (fraction of width, model
+resolution) is resized bilinearly to the GT size and multiplied by the GT width; valid pixels are
+``gt_disp > 0`` (no depth mask); depth = ``f·B / disparity`` for both prediction and GT; the predicted
 depth is clamped to ``[1e-3, 80]``, the GT depth is not (GT beyond 80 m stays). Every number is computed
 per image and averaged over images.
+
+A stereo folder with ``disp/`` (:class:`DisparityMetrics`): the same prediction in pixels at GT
+resolution, compared in pixels (no calibration involved): end-point error, bad-1/2/3 px and the same D1.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from torch import Tensor
 from undemon.config import MD1_STEREO_BASELINE
 from undemon.eval.metrics import PerImageMetric, as_image_list, error_vector
 from undemon.inference import resize_disparity
-from undemon.report import STEREO_METRIC_NAMES
+from undemon.report import DISPARITY_METRIC_NAMES, STEREO_METRIC_NAMES
 
 #: monodepth's focal length (px) per KITTI image width, used by its KITTI-2015 path. Each is the
 #: ``P_rect_02[0, 0]`` of the raw dates with that width (1242: 2011_09_26, 1241: 2011_10_03,
@@ -35,6 +39,12 @@ def _bad_pixels(gt_disp_px: Tensor, pred_disp_px: Tensor) -> tuple[Tensor, Tenso
     # its rounding at the 5 % boundary.
     bad = valid & (error >= 3.0) & (relative >= 0.05)
     return bad, valid
+
+
+def predicted_disparity_px(pred_disp: Tensor, gt_shape: tuple[int, int], dtype: torch.dtype) -> Tensor:
+    """``[H, W]`` predicted disparity in pixels at GT resolution from ``[h, w]`` (fraction of the width,
+    model resolution): bilinear resize, times the GT width."""
+    return resize_disparity(pred_disp.to(dtype), gt_shape) * gt_shape[1]
 
 
 def d1_all(gt_disp_px: Tensor, pred_disp_px: Tensor) -> float:
@@ -98,8 +108,7 @@ class StereoMetrics(PerImageMetric):
             gt_disp_px: ``[H, W]`` GT disparity in px, 0 = invalid.
             focal: px at GT resolution; baseline: metres.
         """
-        height, width = gt_disp_px.shape
-        pred_px = resize_disparity(pred_disp.to(gt_disp_px.dtype), (height, width)) * width
+        pred_px = predicted_disparity_px(pred_disp, tuple(gt_disp_px.shape), gt_disp_px.dtype)
         bad, valid = _bad_pixels(gt_disp_px, pred_px)
         num_valid = int(valid.sum())
         if num_valid == 0:
@@ -137,3 +146,55 @@ class StereoMetrics(PerImageMetric):
             self.image_errors(p, g, f, b) for p, g, f, b in zip(preds, gts, focals, baselines, strict=True)
         ]
         self.add_images(errors, index)
+
+
+#: The pixel thresholds of the bad-k percentages (Middlebury: error strictly above k px).
+BAD_THRESHOLDS_PX: tuple[float, ...] = (1.0, 2.0, 3.0)
+
+
+class DisparityMetrics(PerImageMetric):
+    """Per-image disparity errors in pixels (:data:`DISPARITY_METRIC_NAMES`), averaged over images.
+
+    For a stereo folder with ground truth (``disp/``): the predicted left disparity (fraction of width,
+    model resolution) is resized bilinearly to the GT size and multiplied by the GT width, as for
+    :class:`StereoMetrics`; valid pixels are ``gt > 0`` (0 = unknown). Per image: ``epe`` = mean
+    ``|gt - pred|`` (px), ``bad1``/``bad2``/``bad3`` = percentage of valid pixels with ``|gt - pred| > k``
+    (Middlebury's bad-k), ``d1_all`` = KITTI's D1 (error >= 3 px and >= 5 %, :func:`d1_all`'s test).
+
+    Images without a valid GT pixel are skipped and counted, see :class:`PerImageMetric`.
+    """
+
+    names = DISPARITY_METRIC_NAMES
+
+    def image_errors(self, pred_disp: Tensor, gt_disp_px: Tensor) -> Tensor | None:
+        """``[5]`` float64 in :data:`DISPARITY_METRIC_NAMES` order for one image, None without valid GT.
+
+        Args:
+            pred_disp: ``[h, w]`` predicted left disparity, fraction of width, model resolution.
+            gt_disp_px: ``[H, W]`` GT disparity in px, 0 = unknown.
+        """
+        gt = gt_disp_px.double()
+        pred_px = predicted_disparity_px(pred_disp, tuple(gt.shape), gt.dtype)
+        bad, valid = _bad_pixels(gt, pred_px)
+        num_valid = int(valid.sum())
+        if num_valid == 0:
+            return None
+        error = (gt - pred_px)[valid].abs()
+        bads = [100.0 * float((error > k).double().mean()) for k in BAD_THRESHOLDS_PX]
+        d1 = 100.0 * int(bad.sum()) / num_valid
+        return torch.tensor([float(error.mean()), *bads, d1], dtype=torch.float64)
+
+    def update(
+        self,
+        pred_disp: Sequence[Tensor] | Tensor,
+        gt_disp_px: Sequence[Tensor] | Tensor,
+        index: Sequence[int] | Tensor | None = None,
+    ) -> None:
+        """Add a batch: ``pred_disp`` ``[B, h, w]`` or a list of ``[h, w]`` (fraction of width, model
+        resolution), ``gt_disp_px`` a list of ``[H_i, W_i]`` GT disparities in px (0 = unknown);
+        ``index`` = split positions (default: the running local count)."""
+        preds = as_image_list(pred_disp, "pred_disp")
+        gts = as_image_list(gt_disp_px, "gt_disp_px")
+        if len(preds) != len(gts):
+            raise ValueError(f"{len(preds)} predictions for {len(gts)} ground-truth maps")
+        self.add_images([self.image_errors(p, g) for p, g in zip(preds, gts, strict=True)], index)

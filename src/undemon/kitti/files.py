@@ -89,7 +89,7 @@ def resolve_image(stem: str | Path, image_ext: ImageExt = "auto") -> Path:
     )
 
 
-def _open_image(path: Path) -> Image.Image:
+def open_image(path: Path) -> Image.Image:
     """Open and fully decode an image; PIL errors become DataError naming the file."""
     try:
         with Image.open(path) as img:
@@ -116,7 +116,7 @@ def read_image_size(path: Path) -> tuple[int, int]:
 def read_image(path: str | Path) -> Image.Image:
     """A decoded 8-bit RGB PIL image (grayscale is replicated, an alpha channel is dropped)."""
     path = Path(path)
-    img = _open_image(path)
+    img = open_image(path)
     if img.mode not in ("RGB", "RGBA", "L"):
         raise DataError(path, f"expected an 8-bit RGB or grayscale image, got PIL mode {img.mode!r}")
     return img.convert("RGB") if img.mode != "RGB" else img
@@ -264,7 +264,7 @@ def read_uint16_png(path: str | Path) -> np.ndarray:
         DataError: missing/corrupt file or an image that is not single-channel 16-bit.
     """
     path = Path(path)
-    img = _open_image(path)
+    img = open_image(path)
     if img.mode not in ("I;16", "I;16B", "I;16L"):
         raise DataError(path, f"expected a 16-bit single-channel PNG, got PIL mode {img.mode!r}")
     return np.asarray(img, dtype=np.float32) / UINT16_SCALE
