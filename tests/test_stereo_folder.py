@@ -268,6 +268,14 @@ def test_eval_config_for_a_stereo_folder_names_the_key(tmp_path: Path) -> None:
     assert not (tmp_path / "o").exists()
 
 
+def test_a_missing_folder_names_data_root_and_the_layout(tmp_path: Path) -> None:
+    from undemon.config import DataConfig
+
+    config = DataConfig(root=str(tmp_path / "nope"), mode="stereo_folder", num_frames=1)
+    with pytest.raises(ConfigError, match=r"'data\.root'.*nope does not exist.*left/, right/ and calib"):
+        config.validate()
+
+
 # --------------------------------------------------------------------------------------------------
 # The README's lines, end to end
 # --------------------------------------------------------------------------------------------------

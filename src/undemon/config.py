@@ -338,9 +338,12 @@ class DataConfig:
         if self.synthetic is not None and self.mode not in SYNTHETIC_MODES:
             raise ConfigError(f"{prefix}.synthetic", f"the synthetic world has no {self.mode!r} data")
         if self.synthetic is None and not Path(self.root).is_dir():
-            raise ConfigError(
-                f"{prefix}.root", f"{self.root} does not exist (set data.synthetic to generate a world there)"
+            hint = (
+                "data.root=DIR: a folder with left/, right/ and calib.yaml (undemon.data.stereo_folder)"
+                if self.mode == "stereo_folder"
+                else "set data.synthetic to generate a world there"
             )
+            raise ConfigError(f"{prefix}.root", f"{self.root} does not exist ({hint})")
 
 
 # ------------------------------------------------------------------------------------------- trainer
