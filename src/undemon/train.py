@@ -497,9 +497,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     if cfg.test and datamodule.split_path("test") is None:
         # A stereo folder has no test split unless data.test_split names one: nothing to test on.
         result["not_tested"] = f"{mode} data without data.test_split has no test split"
-        log.info(
-            "not tested: %s (eval.py evaluates a checkpoint on a folder with disp/)", result["not_tested"]
-        )
+        log.info("not tested: %s (eval.py eval=stereo_folder scores a folder's disp/)", result["not_tested"])
     elif cfg.test:
         ckpt_path = best if cfg.test_ckpt == "best" and best else None
         result["tested_ckpt"] = ckpt_path or _final_weights(trainer, last, result["steps"])
