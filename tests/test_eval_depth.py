@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from undemon.errors import DataError
 from undemon.eval.baseline import resize_mean_depth, train_set_mean_depth
 from undemon.eval.metrics import DepthMetrics, compute_depth_errors, crop_box, crop_mask
 from undemon.inference import disparity_to_depth_at_gt, post_process_disparity
@@ -18,6 +20,7 @@ from undemon.kitti.lidar import (
     generate_depth_map,
     gt_cache_path,
     load_gt_depths,
+    reference_depth_map,
     save_gt_depths,
 )
 from undemon.kitti.splits import SplitEntry
@@ -147,6 +150,21 @@ def test_crop_mask_matches_box() -> None:
         crop_box(10, 10, "garg_crop")
 
 
+@pytest.mark.parametrize("crop", ["garg", "eigen", "none"])
+def test_image_errors_equal_the_full_size_crop_mask(crop: str) -> None:
+    """The crop box is sliced before masking; the errors are those of a full-size crop mask to the bit."""
+    from undemon.eval.metrics import error_vector
+
+    gen = torch.Generator().manual_seed(0)
+    gt = torch.rand(375, 1242, generator=gen) * 100  # beyond 80 m too
+    gt[torch.rand(375, 1242, generator=gen) < 0.9] = 0.0  # sparse, like LiDAR
+    pred = torch.rand(375, 1242, generator=gen) * 90
+    mask = (gt > 1e-3) & (gt < 80.0) & crop_mask(375, 1242, crop)
+    expected = error_vector(gt[mask].double(), pred[mask].double().clamp(1e-3, 80.0))
+    got = DepthMetrics(crop=crop).image_errors(pred, gt)
+    assert got is not None and torch.equal(got, expected)
+
+
 # --------------------------------------------------------------------------------------------------
 # Disparity -> depth, post-processing
 # --------------------------------------------------------------------------------------------------
@@ -249,6 +267,107 @@ def test_velodyne_image_shape_override(tmp_path: Path) -> None:
     depth = generate_depth_map(date, velo, image_shape=(3, 3))
     assert depth.shape == (3, 3) and depth[2, 1] == 10.25 and depth[0, 0] == 10.25  # col 3 now outside
     assert np.count_nonzero(depth) == 2
+
+
+def _kitti_size_scans(date: Path, scans: int, seed: int, cx_shift: float = 0.0) -> list[Path]:
+    """A 375x1242 KITTI-like calibration in ``date`` and ``scans`` random 120k-point scans (360°, 3-80 m,
+    plus points between the LiDAR and the camera plane, which project mirrored, and points at x = 0)."""
+    from undemon.data import synthetic as syn
+    from undemon.kitti.calib import write_calib_file
+    from undemon.kitti.files import write_velodyne
+
+    rig = syn.make_rig(375, 1242)
+    entries = syn.cam_to_cam_entries(rig)
+    if cx_shift:
+        entries = [
+            (k, " ".join(str(float(x) + (cx_shift if i == 2 else 0.0)) for i, x in enumerate(v.split())))
+            if k.startswith("P_rect")
+            else (k, v)
+            for k, v in entries
+        ]
+    write_calib_file(date / "calib_cam_to_cam.txt", entries)
+    write_calib_file(date / "calib_velo_to_cam.txt", syn.velo_to_cam_entries(rig))
+    rng = np.random.default_rng(seed)
+    paths = []
+    for i in range(scans):
+        n = 120_000
+        azimuth, elevation = rng.uniform(-np.pi, np.pi, n), np.deg2rad(rng.uniform(-24.8, 2.0, n))
+        distance = rng.uniform(3.0, 80.0, n)
+        xyz = distance[:, None] * np.stack(
+            [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)], 1
+        )
+        xyz[:500, 0] = rng.uniform(0.0, 0.3, 500)  # in front of the LiDAR, around the camera plane
+        xyz[500:520, 0] = 0.0
+        path = date / f"{i:010d}.bin"
+        write_velodyne(path, np.concatenate([xyz, rng.uniform(0, 1, (n, 1))], 1).astype(np.float32))
+        paths.append(path)
+    return paths
+
+
+@pytest.mark.parametrize("vel_depth", [True, False])
+def test_fast_depth_map_equals_the_plain_recipe_at_kitti_size(tmp_path: Path, vel_depth: bool) -> None:
+    """The fast path (float32 minimum on flat indices, staged filters) gives the plain recipe's maps
+    bit for bit, including duplicates (several points per pixel) and the image-size override."""
+    for velo in _kitti_size_scans(tmp_path, scans=3, seed=0):
+        fast = generate_depth_map(tmp_path, velo, vel_depth=vel_depth)
+        plain = reference_depth_map(tmp_path, velo, vel_depth=vel_depth)
+        assert fast.dtype == np.float32 and fast.shape == (375, 1242)
+        assert 10_000 < np.count_nonzero(fast) < 20_000
+        np.testing.assert_array_equal(fast, plain)
+    for cam, shape in ((3, None), (2, (200, 600))):
+        np.testing.assert_array_equal(
+            generate_depth_map(tmp_path, velo, cam=cam, vel_depth=vel_depth, image_shape=shape),
+            reference_depth_map(tmp_path, velo, cam=cam, vel_depth=vel_depth, image_shape=shape),
+        )
+
+
+def test_depth_map_reads_an_edited_calibration_again(tmp_path: Path) -> None:
+    """The projection is parsed once per date, but an edited calibration file is read again."""
+    (velo,) = _kitti_size_scans(tmp_path, scans=1, seed=1)
+    before = generate_depth_map(tmp_path, velo)
+    calib = tmp_path / "calib_cam_to_cam.txt"
+    stat = calib.stat()
+    _kitti_size_scans(tmp_path, scans=0, seed=1, cx_shift=7.0)  # cx 7 px further right
+    os.utime(calib, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))
+    after = generate_depth_map(tmp_path, velo)
+    assert not np.array_equal(before, after)
+    np.testing.assert_array_equal(after, reference_depth_map(tmp_path, velo))
+
+
+def test_gt_archive_is_sparse_and_reads_monodepth2_layout(tmp_path: Path) -> None:
+    maps = [np.zeros((4, 5), np.float32), np.zeros((2, 3), np.float32)]
+    maps[0][1, 2], maps[0][3, 4], maps[1][0, 0] = 7.5, 80.25, 1.0
+    save_gt_depths(tmp_path / "ours.npz", maps)
+    with np.load(tmp_path / "ours.npz", allow_pickle=False) as archive:  # no pickled objects
+        assert archive["counts"].tolist() == [2, 1] and archive["depth"].tolist() == [7.5, 80.25, 1.0]
+    for loaded, expected in zip(load_gt_depths(tmp_path / "ours.npz"), maps, strict=True):
+        np.testing.assert_array_equal(loaded, expected)
+    ragged = np.empty(2, dtype=object)
+    ragged[0], ragged[1] = maps
+    np.savez_compressed(tmp_path / "md2.npz", data=ragged)  # monodepth2's export_gt_depths.py layout
+    for loaded, expected in zip(load_gt_depths(tmp_path / "md2.npz"), maps, strict=True):
+        np.testing.assert_array_equal(loaded, expected)
+    np.savez(
+        tmp_path / "bad.npz",
+        shapes=np.array([[4, 5]]),
+        counts=np.array([3]),
+        index=np.array([1]),
+        depth=np.array([1.0], np.float32),
+    )
+    with pytest.raises(DataError, match=r"bad\.npz.*counts add up to 3"):
+        load_gt_depths(tmp_path / "bad.npz")
+    np.savez(
+        tmp_path / "out.npz",
+        shapes=np.array([[4, 5]]),
+        counts=np.array([1]),
+        index=np.array([20]),
+        depth=np.array([1.0], np.float32),
+    )
+    with pytest.raises(DataError, match="outside its 4x5 map"):
+        load_gt_depths(tmp_path / "out.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(DataError, match=r"junk\.npz.*not a ground-truth depth archive"):
+        load_gt_depths(tmp_path / "junk.npz")
 
 
 def test_gt_cache_round_trip_and_key(tmp_path: Path) -> None:

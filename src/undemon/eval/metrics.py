@@ -230,12 +230,15 @@ class DepthMetrics(PerImageMetric):
                 f"prediction {tuple(pred_depth.shape)} and ground truth {tuple(gt_depth.shape)}"
                 " differ in size"
             )
-        mask = (gt_depth > self.min_depth) & (gt_depth < self.max_depth)
-        mask &= crop_mask(gt_depth.shape[0], gt_depth.shape[1], self.crop, device=gt_depth.device)
+        # Slicing the crop box first selects the same pixels in the same row-major order as a full-size
+        # crop mask would, while touching only the box (~54 % of the pixels for the Garg crop).
+        top, bottom, left, right = crop_box(gt_depth.shape[0], gt_depth.shape[1], self.crop)
+        gt_box = gt_depth[top:bottom, left:right]
+        mask = (gt_box > self.min_depth) & (gt_box < self.max_depth)
         if not bool(mask.any()):
             return None
-        gt = gt_depth[mask].double()
-        pred = pred_depth[mask].double()
+        gt = gt_box[mask].double()
+        pred = pred_depth[top:bottom, left:right][mask].double()
         if self.median_scaling:
             # torch.quantile interpolates like np.median (torch.median returns the lower middle value).
             pred = pred * (torch.quantile(gt, 0.5) / torch.quantile(pred, 0.5))

@@ -11,6 +11,7 @@ Ground-truth sources (``gt_source`` in the data and eval configs):
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -22,13 +23,48 @@ from undemon.errors import DataError
 from undemon.io import atomic_open
 from undemon.kitti.calib import load_raw_calib
 from undemon.kitti.files import load_velodyne, read_uint16_png
-from undemon.kitti.layout import VELO_TO_CAM, RawLayout, drive_date
+from undemon.kitti.layout import CAM_TO_CAM, VELO_TO_CAM, RawLayout, drive_date
 from undemon.kitti.splits import SplitEntry
 
 GT_SOURCES: tuple[str, ...] = ("lidar_x", "camera_z", "dense")
 
 # Bump when the ground-truth recipe changes, so that cached ground truth is regenerated.
-_GT_CACHE_VERSION = "1"
+_GT_CACHE_VERSION = "2"
+
+
+def _stamp(path: Path) -> tuple[int, int] | None:
+    """``(mtime_ns, size)`` of a file, or None when it does not exist (part of the calibration cache key)."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_mtime_ns, st.st_size
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_velo_to_image(
+    calib_dir: Path, cam: int, stamps: tuple[tuple[int, int] | None, ...]
+) -> tuple[np.ndarray, tuple[int, int] | None]:
+    """``(P_rect·R_rect·Tr_velo_to_cam (3,4), S_rect_02 (H, W) or None)`` of a date folder; cached by the
+    files' ``(mtime, size)`` (``stamps``), so an edited calibration is read again."""
+    calib = load_raw_calib(calib_dir)
+    if calib.Tr_velo_to_cam is None:
+        raise DataError(calib_dir / VELO_TO_CAM, "LiDAR calibration not found")
+    matrix = calib.projection(cam) @ calib.R_rect_00 @ calib.Tr_velo_to_cam
+    matrix.setflags(write=False)  # shared between calls
+    return matrix[:3], calib.image_size
+
+
+def velo_to_image(calib_dir: str | Path, cam: int = 2) -> tuple[np.ndarray, tuple[int, int] | None]:
+    """The LiDAR -> image projection ``P_rect_0cam · R_rect_00 · Tr_velo_to_cam`` ``(3,4)`` (read-only) and
+    ``S_rect_02`` as ``(H, W)`` (None without it) of a raw date folder, parsed once per date.
+
+    Raises:
+        DataError: a missing or malformed calibration file (naming it).
+    """
+    calib_dir = Path(calib_dir)
+    stamps = (_stamp(calib_dir / CAM_TO_CAM), _stamp(calib_dir / VELO_TO_CAM))
+    return _cached_velo_to_image(calib_dir, cam, stamps)
 
 
 def generate_depth_map(
@@ -56,27 +92,70 @@ def generate_depth_map(
     linear index ``row·(W-1) + col - 1``, which also merges pixel ``(r, 0)`` with ``(r-1, W-1)``; we take
     the true per-pixel minimum. The two differ only in the first and last columns, which both crops
     exclude, so cropped metrics are identical.
+
+    The same maps as :func:`reference_depth_map` (the recipe written plainly; tests compare the two),
+    computed with less work: the calibration is parsed once per date, only the xyz columns of the points
+    in front are converted to float64, the vertical coordinate is computed only for points inside the
+    image's columns, and the minimum is taken on flat pixel indices into a float32 map (a per-pixel
+    minimum commutes with the final float32 rounding, which is monotonic).
     """
+    matrix, calib_size = velo_to_image(calib_dir, cam)
+    if image_shape is None:
+        if calib_size is None:
+            raise DataError(Path(calib_dir) / CAM_TO_CAM, "no S_rect_02 to take the image size from")
+        image_shape = calib_size
+    height, width = image_shape
+
+    points = load_velodyne(velo_path)
+    points = np.compress(points[:, 0] >= 0, points, axis=0)  # ~5x faster than boolean row indexing
+    x, y, z = (points[:, i].astype(np.float64) for i in range(3))
+    (a, b, c, d), (e, f, g, h), (i, j, k, m) = matrix.tolist()
+    w = i * x + j * y + k * z + m
+    # round(u) - 1 in [0, W)  <=>  round(u) in [1, W]; a NaN or infinite u fails both comparisons.
+    col = np.rint((a * x + b * y + c * z + d) / w)
+    keep = np.flatnonzero((col >= 1) & (col <= width))
+    row = np.rint((e * x[keep] + f * y[keep] + g * z[keep] + h) / w[keep])
+    inside = (row >= 1) & (row <= height)
+    keep = keep[inside]
+    index = ((row[inside] - 1) * width + (col[keep] - 1)).astype(np.int64)
+    depth = points[keep, 0] if vel_depth else w[keep].astype(np.float32)
+
+    nearest = np.full(height * width, np.inf, dtype=np.float32)
+    np.minimum.at(nearest, index, depth)
+    values = nearest[index]
+    values[np.isinf(values) | (values < 0)] = 0.0
+    depth_map = np.zeros(height * width, dtype=np.float32)
+    depth_map[index] = values
+    return depth_map.reshape(height, width)
+
+
+def reference_depth_map(
+    calib_dir: str | Path,
+    velo_path: str | Path,
+    cam: int = 2,
+    vel_depth: bool = True,
+    image_shape: tuple[int, int] | None = None,
+) -> np.ndarray:
+    """:func:`generate_depth_map`'s recipe written plainly, as the reference code reads: homogeneous
+    points times the 3x4 projection, ``round - 1``, the in-image filter, ``np.minimum.at`` over
+    ``(row, col)`` into a float64 map. The oracle the fast path is tested and benchmarked against."""
     calib = load_raw_calib(calib_dir)
     if calib.Tr_velo_to_cam is None:
         raise DataError(Path(calib_dir) / VELO_TO_CAM, "LiDAR calibration not found")
-    velo_to_image = calib.projection(cam) @ calib.R_rect_00 @ calib.Tr_velo_to_cam
+    velo_to_im = (calib.projection(cam) @ calib.R_rect_00 @ calib.Tr_velo_to_cam)[:3]
     if image_shape is None:
         if calib.image_size is None:
             raise DataError(calib.path, "no S_rect_02 to take the image size from")
         image_shape = calib.image_size
     height, width = image_shape
-
-    points = np.asarray(load_velodyne(velo_path), dtype=np.float64)
-    points = points[points[:, 0] >= 0]
-    # einsum rather than a BLAS matmul: a 3x4 product over 1e5 points is memory-bound, and BLAS threads
-    # only add overhead (much slower on a busy machine).
-    projected = np.einsum("ij,nj->ni", velo_to_image[:, :3], points[:, :3]) + velo_to_image[:, 3]
+    velo = np.asarray(load_velodyne(velo_path), dtype=np.float64)
+    velo = velo[velo[:, 0] >= 0]
+    velo[:, 3] = 1.0
+    projected = velo @ velo_to_im.T
     u = np.round(projected[:, 0] / projected[:, 2]) - 1
     v = np.round(projected[:, 1] / projected[:, 2]) - 1
-    depth = points[:, 0] if vel_depth else projected[:, 2]
+    depth = velo[:, 0] if vel_depth else projected[:, 2]
     inside = (u >= 0) & (v >= 0) & (u < width) & (v < height)
-
     depth_map = np.full((height, width), np.inf)
     np.minimum.at(depth_map, (v[inside].astype(np.int64), u[inside].astype(np.int64)), depth[inside])
     depth_map[np.isinf(depth_map) | (depth_map < 0)] = 0.0
@@ -128,29 +207,72 @@ def ground_truth_depth(
 
 
 def save_gt_depths(path: str | Path, depths: Sequence[np.ndarray]) -> None:
-    """Write ground-truth maps of possibly different sizes to ``path`` atomically.
+    """Write ground-truth maps of possibly different sizes to ``path`` atomically, sparsely.
 
-    Same layout as monodepth2's ``gt_depths.npz``: key ``data``, an object array of float32 maps (shapes
-    differ per date, and numpy no longer builds ragged arrays implicitly).
+    An uncompressed ``.npz`` of the non-zero pixels only (a LiDAR map is ~3 % filled, so this is smaller
+    than monodepth2's compressed dense ``gt_depths.npz`` and written without zlib): ``shapes`` ``(N, 2)``
+    int64, ``counts`` ``(N,)`` int64 (non-zero pixels per map), ``index`` int64 (row-major pixel
+    indices, maps one after the other) and ``depth`` float32. No pickled objects, so it loads with
+    ``allow_pickle=False``. :func:`load_gt_depths` reads it back (and monodepth2's files).
     """
-    ragged = np.empty(len(depths), dtype=object)
-    for i, depth in enumerate(depths):
-        ragged[i] = np.asarray(depth, dtype=np.float32)
+    maps = [np.asarray(depth, dtype=np.float32) for depth in depths]
+    for i, depth in enumerate(maps):
+        if depth.ndim != 2:
+            raise ValueError(f"ground-truth map {i}: expected [H, W], got shape {depth.shape}")
+    flat_index = [np.flatnonzero(depth) for depth in maps]
+    arrays = {
+        "shapes": np.array([depth.shape for depth in maps], dtype=np.int64).reshape(-1, 2),
+        "counts": np.array([len(i) for i in flat_index], dtype=np.int64),
+        "index": np.concatenate([np.zeros(0, np.int64), *flat_index]),
+        "depth": np.concatenate(
+            [np.zeros(0, np.float32), *(d.ravel()[i] for d, i in zip(maps, flat_index, strict=True))]
+        ),
+    }
     with atomic_open(path) as handle:
-        np.savez_compressed(handle, data=ragged)
+        np.savez(handle, **arrays)
 
 
 def load_gt_depths(path: str | Path) -> list[np.ndarray]:
-    """Read a file written by :func:`save_gt_depths` (or monodepth2's ``gt_depths.npz``).
+    """Read a file written by :func:`save_gt_depths`, or monodepth2's ``gt_depths.npz`` (key ``data``, an
+    object array of dense maps).
 
-    ``allow_pickle`` is required for the object array; only load files you (or this tool) produced.
+    Reading monodepth2's layout needs ``allow_pickle`` for its object array; only load files you (or
+    this tool) produced.
+
+    Raises:
+        DataError: not such an archive, or one whose arrays do not fit together (truncated or edited).
     """
     try:
-        with np.load(path, allow_pickle=True, fix_imports=True, encoding="latin1") as archive:
-            data = archive["data"]
+        # Opened without pickle support: a file that is not an .npz archive is never unpickled.
+        with np.load(path, allow_pickle=False) as archive:
+            monodepth2 = "data" in archive.files
+            if not monodepth2:
+                shapes, counts = archive["shapes"], archive["counts"]
+                index, depth = archive["index"], archive["depth"]
+        if monodepth2:
+            with np.load(path, allow_pickle=True, fix_imports=True, encoding="latin1") as archive:
+                return [np.asarray(depth, dtype=np.float32) for depth in archive["data"]]
     except (OSError, ValueError, KeyError, EOFError) as err:
-        raise DataError(path, f"not a ground-truth depth archive with key 'data' ({err})") from err
-    return [np.asarray(depth, dtype=np.float32) for depth in data]
+        raise DataError(
+            path, f"not a ground-truth depth archive (keys shapes/counts/index/depth, or data) ({err})"
+        ) from err
+    sizes = shapes.prod(axis=1) if shapes.ndim == 2 and shapes.shape[1] == 2 else None
+    if sizes is None or counts.shape != (len(shapes),) or len(index) != len(depth):
+        raise DataError(path, "ground-truth archive arrays do not fit together (truncated or edited?)")
+    if len(index) != int(counts.sum()):
+        raise DataError(path, f"{len(index)} pixels stored but the counts add up to {int(counts.sum())}")
+    out = []
+    ends = np.cumsum(counts)
+    for (height, width), size, end, count in zip(
+        shapes.tolist(), sizes.tolist(), ends.tolist(), counts.tolist(), strict=True
+    ):
+        pixels = index[end - count : end]
+        if len(pixels) and (pixels.min() < 0 or pixels.max() >= size):
+            raise DataError(path, f"a pixel index lies outside its {height}x{width} map")
+        dense = np.zeros(size, dtype=np.float32)
+        dense[pixels] = depth[end - count : end]
+        out.append(dense.reshape(height, width))
+    return out
 
 
 def export_gt_depths(
