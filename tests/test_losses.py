@@ -6,6 +6,7 @@ import math
 
 import pytest
 import torch
+import torch.nn.functional as F
 
 from undemon.geometry import warp_horizontal
 from undemon.losses import (
@@ -273,3 +274,80 @@ def test_losses_are_differentiable_wrt_disparity() -> None:
         (grad,) = torch.autograd.grad(loss, disp)
         assert torch.isfinite(grad).all(), name
         assert grad.abs().sum() > 0, name
+
+
+# ----------------------------------------------------------------- hand-written backward vs autograd
+
+
+def composed_appearance(target, estimate, alpha=0.85, charb_alpha=0.45, charb_eps=1e-3, mask=None):
+    """The appearance loss composed of the public pieces, differentiated by autograd (the reference)."""
+
+    def masked_mean(values, m):
+        if m is None:
+            return values.mean()
+        weight = m.to(values.dtype).expand_as(values)
+        return (values * weight).sum() / weight.sum().clamp_min(1.0)
+
+    dssim = ((1.0 - ssim(target, estimate)) / 2.0).clamp(0.0, 1.0)
+    ssim_mask = None if mask is None else -F.max_pool2d(-mask.to(target.dtype), kernel_size=3, stride=1)
+    return alpha * masked_mean(charbonnier(dssim, charb_alpha, charb_eps), ssim_mask) + (
+        1.0 - alpha
+    ) * masked_mean(charbonnier(target - estimate, charb_alpha, charb_eps), mask)
+
+
+def composed_smoothness(disp, img, charb_alpha=0.45, charb_eps=1e-3):
+    d_dx = disp[..., :, :-1] - disp[..., :, 1:]
+    d_dy = disp[..., :-1, :] - disp[..., 1:, :]
+    w_x = torch.exp(-(img[..., :, :-1] - img[..., :, 1:]).abs().mean(dim=1, keepdim=True))
+    w_y = torch.exp(-(img[..., :-1, :] - img[..., 1:, :]).abs().mean(dim=1, keepdim=True))
+    return (
+        charbonnier(d_dx * w_x, charb_alpha, charb_eps).mean()
+        + charbonnier(d_dy * w_y, charb_alpha, charb_eps).mean()
+    )
+
+
+def _pair(dtype, b=2, h=9, w=12, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    x = torch.rand(b, 3, h, w, generator=g, dtype=torch.float64).to(dtype)
+    y = (x + 0.2 * torch.randn(b, 3, h, w, generator=g, dtype=torch.float64).to(dtype)).clamp(0, 1)
+    y[0, :, :3, :3] = x[0, :, :3, :3]  # an exact match: SSIM 1, dssim at the clamp's edge
+    mask = torch.rand(b, 1, h, w, generator=g) > 0.2
+    return x.requires_grad_(), y.requires_grad_(), mask
+
+
+@pytest.mark.parametrize("masked", [False, True])
+def test_appearance_backward_equals_autograd_of_the_composition(masked: bool) -> None:
+    for dtype, rtol, atol in ((torch.float64, 1e-10, 1e-13), (torch.float32, 1e-4, 1e-8)):
+        x, y, mask = _pair(dtype)
+        m = mask if masked else None
+        fused = appearance_loss(x, y, mask=m)
+        reference = composed_appearance(x, y, mask=m)
+        torch.testing.assert_close(fused, reference, rtol=rtol, atol=atol)
+        got = torch.autograd.grad(fused, (x, y))
+        expected = torch.autograd.grad(reference, (x, y))
+        for a, e in zip(got, expected, strict=True):
+            torch.testing.assert_close(a, e, rtol=rtol, atol=atol)
+
+
+def test_appearance_and_smoothness_pass_gradcheck() -> None:
+    x, y, mask = _pair(torch.float64, b=1, h=6, w=7)
+    assert torch.autograd.gradcheck(lambda a, b: appearance_loss(a, b, mask=mask), (x, y))
+    assert torch.autograd.gradcheck(lambda a, b: appearance_loss(a, b), (x, y))
+    disp = torch.rand(2, 1, 6, 7, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda d: smoothness_loss(d, x.detach()), (disp,))
+
+
+def test_smoothness_backward_equals_autograd_of_the_composition() -> None:
+    g = torch.Generator().manual_seed(1)
+    for dtype, rtol, atol in ((torch.float64, 1e-10, 1e-13), (torch.float32, 1e-4, 1e-8)):
+        img = torch.rand(3, 3, 10, 14, generator=g, dtype=torch.float64).to(dtype)
+        disp = (0.1 * torch.rand(3, 1, 10, 14, generator=g, dtype=torch.float64)).to(dtype)
+        disp[:, :, :4, :4] = 0.05  # flat patch: zero differences
+        disp.requires_grad_()
+        fused, reference = smoothness_loss(disp, img), composed_smoothness(disp, img)
+        torch.testing.assert_close(fused, reference, rtol=rtol, atol=atol)
+        (got,) = torch.autograd.grad(fused, disp)
+        (expected,) = torch.autograd.grad(reference, disp)
+        torch.testing.assert_close(got, expected, rtol=rtol, atol=atol)
+    with pytest.raises(ValueError, match="without gradient"):
+        smoothness_loss(disp, img.requires_grad_())

@@ -11,8 +11,7 @@ gives the paper's ``λ_ds = 0.1/2^s``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
@@ -55,20 +54,14 @@ def box_mean3x3(x: Tensor) -> Tensor:
     """Mean over each 3x3 window, no padding: ``B,C,H,W`` -> ``B,C,H-2,W-2``.
 
     Equal to ``F.avg_pool2d(x, 3, stride=1)`` (to float rounding) but written as separable sums of
-    shifted views: autograd's backward is then a few strided adds instead of ``avg_pool2d_backward``,
-    and ``torch.compile`` fuses the whole SSIM into pointwise kernels (faster both eager and compiled;
-    benchmarks/README.md has the figures).
+    shifted views, which is faster than pooling on the CPU and which ``torch.compile`` fuses with the
+    rest of SSIM into pointwise kernels.
     """
     rows = x[..., :, :-2] + x[..., :, 1:-1] + x[..., :, 2:]
     return (rows[..., :-2, :] + rows[..., 1:-1, :] + rows[..., 2:, :]) * (1.0 / 9.0)
 
 
-def ssim(
-    x: Tensor,
-    y: Tensor,
-    padding: Literal["valid", "reflect"] = "valid",
-    window_mean: Callable[[Tensor], Tensor] = box_mean3x3,
-) -> Tensor:
+def ssim(x: Tensor, y: Tensor, padding: Literal["valid", "reflect"] = "valid") -> Tensor:
     """SSIM index map with a 3x3 box window (monodepth), not the loss.
 
     ``SSIM = (2μxμy + C1)(2σxy + C2) / ((μx² + μy² + C1)(σx² + σy² + C2))`` with local means over 3x3
@@ -80,33 +73,24 @@ def ssim(
         padding: ``"valid"`` (monodepth, UnDEMoN): no padding, map ``B,C,H-2,W-2``; map pixel ``(i, j)``
             is the window centred on image pixel ``(i+1, j+1)``. ``"reflect"`` (monodepth2): 1-px
             reflection padding, map ``B,C,H,W``.
-        window_mean: the 3x3 window mean, ``B,C,H,W -> B,C,H-2,W-2`` (the benchmarks pass
-            ``avg_pool2d`` to compare formulations).
 
     Returns:
         SSIM map, 1 where the windows are identical. In float32, ``E[x²] - μ²`` keeps ~1e-7 of
         rounding next to ``C2``, so near-constant windows are accurate to ~1e-4 only (as in monodepth).
     """
-    x = _pad(x, padding)
-    y = _pad(y, padding)
-    mu_x, mu_y = window_mean(x), window_mean(y)
-    var_x = window_mean(x * x) - mu_x * mu_x
-    var_y = window_mean(y * y) - mu_y * mu_y
-    cov_xy = window_mean(x * y) - mu_x * mu_y
-    num = (2 * mu_x * mu_y + SSIM_C1) * (2 * cov_xy + SSIM_C2)
-    den = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (var_x + var_y + SSIM_C2)
-    return num / den
+    return _ssim_terms(_pad(x, padding), _pad(y, padding))[0]
 
 
-def _masked_mean(values: Tensor, mask: Tensor | None) -> Tensor:
-    """Mean of ``values`` (``B,C,h,w``) over the pixels where ``mask`` (``B,1,h,w``, 0/1) is set.
-
-    The pixel count is clamped to 1 so an all-invalid mask yields 0 (with zero gradient), not NaN.
-    """
-    if mask is None:
-        return values.mean()
-    weight = mask.to(values.dtype).expand_as(values)
-    return (values * weight).sum() / weight.sum().clamp_min(1.0)
+def _ssim_terms(x: Tensor, y: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """SSIM map and its factors: ``(S, μx, μy, A1, A2, B1, B2)`` with ``S = A1·A2 / (B1·B2)``,
+    ``A1 = 2μxμy + C1``, ``A2 = 2σxy + C2``, ``B1 = μx² + μy² + C1``, ``B2 = σx² + σy² + C2``."""
+    mu_x, mu_y = box_mean3x3(x), box_mean3x3(y)
+    mu_xx, mu_yy, mu_xy = mu_x * mu_x, mu_y * mu_y, mu_x * mu_y
+    a1 = 2 * mu_xy + SSIM_C1
+    a2 = 2 * (box_mean3x3(x * y) - mu_xy) + SSIM_C2
+    b1 = mu_xx + mu_yy + SSIM_C1
+    b2 = (box_mean3x3(x * x) - mu_xx) + (box_mean3x3(y * y) - mu_yy) + SSIM_C2
+    return (a1 * a2) / (b1 * b2), mu_x, mu_y, a1, a2, b1, b2
 
 
 def appearance_loss(
@@ -131,19 +115,108 @@ def appearance_loss(
             then average over valid pixels only (broadcast over channels). For the SSIM term the mask
             is eroded with a 3x3 minimum to the ``H-2,W-2`` map: a window counts only if all its 9
             pixels are valid, since one out-of-image pixel already corrupts its statistics. An empty
-            mask gives 0.
+            mask gives 0. No gradient flows into the mask.
 
     Returns:
-        Scalar loss.
+        Scalar loss, differentiable in ``target`` and ``estimate`` (hand-written backward,
+        `_AppearanceLoss`).
     """
-    dssim = ((1.0 - ssim(target, estimate)) / 2.0).clamp(0.0, 1.0)
-    ssim_mask = None
-    if mask is not None:
-        # 3x3 min-pool == erosion; as -max_pool(-m) since PyTorch has no min-pool.
-        ssim_mask = -F.max_pool2d(-mask.to(target.dtype), kernel_size=3, stride=1)
-    ssim_term = _masked_mean(charbonnier(dssim, charb_alpha, charb_eps), ssim_mask)
-    l1_term = _masked_mean(charbonnier(target - estimate, charb_alpha, charb_eps), mask)
-    return alpha * ssim_term + (1.0 - alpha) * l1_term
+    return _AppearanceLoss.apply(target, estimate, mask, alpha, charb_alpha, charb_eps)
+
+
+def _charbonnier_and_slope(x: Tensor, alpha: float, eps: float) -> tuple[Tensor, Tensor]:
+    """``(ρ(x), ρ'(x))`` with ``ρ' = 2α·x·(x² + ε²)^(α-1)``, sharing one power."""
+    q = x * x + eps * eps
+    rho = q**alpha
+    return rho, (2.0 * alpha) * x * rho / q
+
+
+def _box_mean3x3_adjoint(grad: Tensor) -> Tensor:
+    """The adjoint of `box_mean3x3`: ``B,C,h,w`` -> ``B,C,h+2,w+2`` (each input pixel gathers the 1/9
+    of every window it belongs to), i.e. the box mean of the gradient zero-padded by 2."""
+    return box_mean3x3(F.pad(grad, (2, 2, 2, 2)))
+
+
+def _weights(mask: Tensor | None, like: Tensor) -> tuple[Tensor | None, Tensor | float]:
+    """A mean of ``like`` over the pixels where ``mask`` (``B,1,h,w``, 0/1, broadcast over channels) is
+    set: ``(weight, 1 / count)``. The count is clamped to 1 so an all-invalid mask yields 0 (with zero
+    gradient), not NaN; without a mask, ``(None, 1 / numel)``."""
+    if mask is None:
+        return None, 1.0 / like.numel()
+    weight = mask.to(like.dtype)
+    count = weight.sum() * (like.numel() // weight.numel())
+    return weight, 1.0 / count.clamp_min(1.0)
+
+
+class _AppearanceLoss(torch.autograd.Function):
+    """`appearance_loss` with a hand-written backward.
+
+    The composed version leaves autograd ~150 elementwise nodes per call (SSIM's five window means and
+    their products, two Charbonnier chains, the masks), each with its own saved tensors and a pass over
+    memory; the training step calls it 16 times. Here the forward runs without a graph and saves only
+    the per-window coefficients of the SSIM derivative, and the backward is a few fused expressions:
+    with ``G = ∂L/∂S`` per window,
+
+    ``∂L/∂y = Bᵀ[G·(k1·μx + k2·μy)] + 2y·Bᵀ[G·k4] + x·Bᵀ[G·k3]`` (and symmetrically for ``x``), where
+    ``k1 = 2S(1/A1 - 1/A2)``, ``k2 = 2S(1/B2 - 1/B1)``, ``k3 = 2S/A2``, ``k4 = -S/B2`` and ``Bᵀ`` is
+    the adjoint of the 3x3 window mean. Equal to the composed autograd gradient to float rounding
+    (tests/test_losses.py checks both against the composition).
+    """
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any,
+        target: Tensor,
+        estimate: Tensor,
+        mask: Tensor | None,
+        alpha: float,
+        charb_alpha: float,
+        charb_eps: float,
+    ) -> Tensor:
+        x, y = target, estimate
+        s, mu_x, mu_y, a1, a2, b1, b2 = _ssim_terms(x, y)
+        dssim = (1.0 - s) * 0.5
+        inside = (dssim >= 0.0) & (dssim <= 1.0)  # where clamp passes the gradient, as autograd's
+        rho_s, slope_s = _charbonnier_and_slope(dssim.clamp(0.0, 1.0), charb_alpha, charb_eps)
+        ssim_mask = None
+        if mask is not None:
+            # 3x3 min-pool == erosion; as -max_pool(-m) since PyTorch has no min-pool.
+            ssim_mask = -F.max_pool2d(-mask.to(x.dtype), kernel_size=3, stride=1)
+        w_s, inv_s = _weights(ssim_mask, rho_s)
+        w_l, inv_l = _weights(mask, x)
+        rho_l, slope_l = _charbonnier_and_slope(x - y, charb_alpha, charb_eps)
+        ssim_term = (rho_s if w_s is None else rho_s * w_s).sum() * inv_s
+        l1_term = (rho_l if w_l is None else rho_l * w_l).sum() * inv_l
+        # dL/dS per window, without the incoming gradient: α · w/N · ρ'(dssim) · ∂dssim/∂S (-1/2).
+        g_s = torch.where(inside, slope_s, 0.0) * (-0.5 * alpha * inv_s)
+        if w_s is not None:
+            g_s = g_s * w_s
+        g_s_times_s = g_s * s
+        k1 = 2.0 * g_s_times_s * (1.0 / a1 - 1.0 / a2)
+        k2 = 2.0 * g_s_times_s * (1.0 / b2 - 1.0 / b1)
+        k3 = 2.0 * g_s_times_s / a2
+        k4 = -g_s_times_s / b2
+        # dL/dy of the Charbonnier L1 term, without the incoming gradient.
+        g_l = slope_l * (-(1.0 - alpha) * inv_l)
+        if w_l is not None:
+            g_l = g_l * w_l
+        ctx.save_for_backward(x, y, mu_x, mu_y, k1, k2, k3, k4, g_l)
+        return alpha * ssim_term + (1.0 - alpha) * l1_term
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
+        x, y, mu_x, mu_y, k1, k2, k3, k4, g_l = ctx.saved_tensors
+        need_x, need_y = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
+        grad_x = grad_y = None
+        adj_xy = _box_mean3x3_adjoint(k3)
+        adj_sq = _box_mean3x3_adjoint(k4)
+        if need_y:
+            grad_y = _box_mean3x3_adjoint(k1 * mu_x + k2 * mu_y) + 2.0 * y * adj_sq + x * adj_xy + g_l
+            grad_y = grad_y * grad
+        if need_x:
+            grad_x = _box_mean3x3_adjoint(k1 * mu_y + k2 * mu_x) + 2.0 * x * adj_sq + y * adj_xy - g_l
+            grad_x = grad_x * grad
+        return grad_x, grad_y, None, None, None, None
 
 
 def smoothness_loss(disp: Tensor, img: Tensor, charb_alpha: float = 0.45, charb_eps: float = 1e-3) -> Tensor:
@@ -159,19 +232,47 @@ def smoothness_loss(disp: Tensor, img: Tensor, charb_alpha: float = 0.45, charb_
 
     Args:
         disp: ``B,1,H,W`` disparity at one scale.
-        img: ``B,3,H,W`` image at the same scale.
+        img: ``B,3,H,W`` image at the same scale, without gradient (it only weights the penalty).
         charb_alpha, charb_eps: Charbonnier parameters, see `charbonnier`.
 
     Returns:
-        Scalar loss.
+        Scalar loss, differentiable in ``disp`` (hand-written backward, `_SmoothnessLoss`).
     """
-    d_dx = disp[..., :, :-1] - disp[..., :, 1:]
-    d_dy = disp[..., :-1, :] - disp[..., 1:, :]
-    w_x = torch.exp(-(img[..., :, :-1] - img[..., :, 1:]).abs().mean(dim=1, keepdim=True))
-    w_y = torch.exp(-(img[..., :-1, :] - img[..., 1:, :]).abs().mean(dim=1, keepdim=True))
-    term_x = charbonnier(d_dx * w_x, charb_alpha, charb_eps).mean()
-    term_y = charbonnier(d_dy * w_y, charb_alpha, charb_eps).mean()
-    return term_x + term_y
+    if img.requires_grad:
+        raise ValueError("smoothness_loss: the image only weights the penalty; pass it without gradient")
+    return _SmoothnessLoss.apply(disp, img, charb_alpha, charb_eps)
+
+
+class _SmoothnessLoss(torch.autograd.Function):
+    """`smoothness_loss` with a hand-written backward: per direction, ``u = ∂d·w`` with the image weight
+    ``w = e^{-|∂I|}`` (no gradient), and ``∂L/∂d`` scatters ``ρ'(u)·w/N`` back onto the two pixels of
+    each difference (+ on the first, - on the second). Saves two coefficient maps instead of autograd's
+    chain of slices, products and powers."""
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any, disp: Tensor, img: Tensor, charb_alpha: float, charb_eps: float
+    ) -> Tensor:
+        d_dx = disp[..., :, :-1] - disp[..., :, 1:]
+        d_dy = disp[..., :-1, :] - disp[..., 1:, :]
+        w_x = torch.exp(-(img[..., :, :-1] - img[..., :, 1:]).abs().mean(dim=1, keepdim=True))
+        w_y = torch.exp(-(img[..., :-1, :] - img[..., 1:, :]).abs().mean(dim=1, keepdim=True))
+        rho_x, slope_x = _charbonnier_and_slope(d_dx * w_x, charb_alpha, charb_eps)
+        rho_y, slope_y = _charbonnier_and_slope(d_dy * w_y, charb_alpha, charb_eps)
+        ctx.save_for_backward(slope_x * w_x / rho_x.numel(), slope_y * w_y / rho_y.numel())
+        ctx.disp_shape = disp.shape
+        return rho_x.mean() + rho_y.mean()
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
+        c_x, c_y = ctx.saved_tensors
+        if not ctx.needs_input_grad[0]:
+            return None, None, None, None
+        # Each forward difference d[i] - d[i+1] adds +c to pixel i and -c to pixel i+1.
+        grad_disp = (
+            F.pad(c_x, (0, 1)) - F.pad(c_x, (1, 0)) + F.pad(c_y, (0, 0, 0, 1)) - F.pad(c_y, (0, 0, 1, 0))
+        )
+        return grad_disp * grad, None, None, None
 
 
 def smoothness_weight(scale: int, base: float = 0.1) -> float:
