@@ -16,6 +16,8 @@ focal: null             # px at the input size; null: calib, else the training f
 calib: null             # KITTI calib_cam_to_cam.txt: P_rect_02[0,0] rescaled by W_input / S_rect_02 width
 baseline: null          # metres; null: the checkpoint's training baseline (what the network learned)
 device: auto            # auto | cpu | cuda
+backend: auto           # auto (the fastest measured on the device) | eager | jit | compile | onnxruntime
+precision: 32-true      # 32-true | bf16-mixed (bf16 convolutions: faster on CPUs with AMX, ~1e-3 off)
 progress: true
 save_ply: false         # also <stem>.ply: coloured point cloud in metres (camera frame: x right, y down, z forward)
 ply_max_depth: 80.0     # metres; farther pixels (and the sky) are left out of the point cloud

@@ -35,7 +35,8 @@ MILD_SIZE = (128, 384)
 
 class DisparityOracle(nn.Module):
     """A "DispNet" that returns given disparities ``[N, H, W]`` in call order (the loader keeps split
-    order), as the finest scale with left = right channel."""
+    order), as the finest scale with left = right channel. Stateful, so it runs behind the plain
+    ``eager`` backend (``ORACLE``), which calls it once per batch."""
 
     def __init__(self, disparities: Tensor) -> None:
         super().__init__()
@@ -46,6 +47,9 @@ class DisparityOracle(nn.Module):
         batch = self.disparities[self.served : self.served + x.shape[0]]
         self.served += x.shape[0]
         return (torch.stack([batch, batch], dim=1),)
+
+
+ORACLE = "eager"
 
 
 class PoseOracle(nn.Module):
@@ -96,7 +100,9 @@ def test_gt_disparity_through_the_eigen_evaluation(tiny_dataset: Path, tmp_path:
     disparities = dense_gt_disparities(raw)
     results = {}
     for gt in ("dense", "camera_z", "lidar_x"):
-        settings = EvalConfig(gt_source=gt, save_predictions=True, gt_cache_dir=str(tmp_path / "cache"))
+        settings = EvalConfig(
+            gt_source=gt, save_predictions=True, gt_cache_dir=str(tmp_path / "cache"), backend=ORACLE
+        )
         report = evaluate(DisparityOracle(disparities), raw, split, settings, tmp_path / gt, size=MODEL_SIZE)
         results[gt] = report["metrics"]["abs_rel"]
     # Same depth maps as the prediction came from: only the resize to 64x192 and back remains.
@@ -138,7 +144,7 @@ def test_gt_disparity_at_native_size_meets_the_camera_depth_target(
     disparities = dense_gt_disparities(raw, native)
     results = {}
     for gt in ("dense", "camera_z", "lidar_x"):
-        settings = EvalConfig(gt_source=gt, gt_cache_dir=str(tmp_path / "cache"))
+        settings = EvalConfig(gt_source=gt, gt_cache_dir=str(tmp_path / "cache"), backend=ORACLE)
         report = evaluate(DisparityOracle(disparities), raw, split, settings, tmp_path / gt, size=native)
         results[gt] = report["metrics"]["abs_rel"]
     # The disparity is the dense GT itself: only the uint16 depth quantisation remains.
@@ -158,7 +164,7 @@ def test_gt_disparity_through_the_stereo_evaluation(tiny_dataset: Path, tmp_path
         # disp_occ_0 has every surface pixel; evaluated against the non-occluded disp_noc_0 (protocol).
         occ = read_uint16_png(root / "training" / "disp_occ_0" / f"{entry.frame:06d}_10.png")
         disparities.append(to_model_resolution(occ / occ.shape[1], MILD_SIZE))
-    settings = EvalConfig(protocol="kitti_stereo")
+    settings = EvalConfig(protocol="kitti_stereo", backend=ORACLE)
     oracle = DisparityOracle(torch.stack(disparities))
     report = evaluate(oracle, root, split, settings, tmp_path, size=MILD_SIZE)
     # Only the bilinear resize to model resolution and back blurs depth edges: a few bad pixels there

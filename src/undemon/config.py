@@ -431,6 +431,8 @@ class EvalConfig(MetricsConfig):
         stereo_baseline: KITTI-2015 baseline in metres (MD1: 0.54); ``None`` = each image's calibration.
         batch_size, num_workers: model-pass loader.
         device: ``auto`` (CUDA when available) | ``cpu`` | ``cuda``.
+        backend, precision: how the DispNet runs (:func:`undemon.inference.prepare_dispnet`; ``auto`` =
+            the fastest measured backend of the device, float32).
         gt_cache_dir: where the Eigen GT is cached per split (``None``: computed, not cached).
         method: label of our row in the markdown table.
         sequence_metrics, segment_lengths, segment_step: odometry's whole-sequence metrics
@@ -446,6 +448,8 @@ class EvalConfig(MetricsConfig):
     batch_size: int = 8
     num_workers: int = 0
     device: str = "auto"
+    backend: str = "auto"
+    precision: str = "32-true"
     gt_cache_dir: str | None = None
     method: str = "ours"
     #: odometry: whole-sequence ATE / RPE (Umeyama alignment, through evo) and KITTI's t_rel / r_rel of
@@ -459,6 +463,7 @@ class EvalConfig(MetricsConfig):
     def validate(self, prefix: str = "eval") -> None:
         """Raise :class:`ConfigError` naming the first setting that cannot work."""
         from undemon.eval.metrics import CROPS
+        from undemon.inference import BACKENDS, PRECISIONS
         from undemon.kitti.lidar import GT_SOURCES
 
         if self.gt is not None:
@@ -468,7 +473,14 @@ class EvalConfig(MetricsConfig):
                 stacklevel=2,
             )
             self.gt_source, self.gt = self.gt, None
-        choices = {"protocol": PROTOCOLS, "crop": CROPS, "gt_source": GT_SOURCES, "device": DEVICES}
+        choices = {
+            "protocol": PROTOCOLS,
+            "crop": CROPS,
+            "gt_source": GT_SOURCES,
+            "device": DEVICES,
+            "backend": BACKENDS,
+            "precision": PRECISIONS,
+        }
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"{prefix}.{key}", f"expected one of {allowed}, got {getattr(self, key)!r}")
@@ -525,6 +537,9 @@ class PredictConfig:
     calib: str | None = None
     baseline: float | None = None
     device: str = "auto"
+    #: :func:`undemon.inference.prepare_dispnet`: ``auto`` = the fastest measured backend of the device.
+    backend: str = "auto"
+    precision: str = "32-true"
     progress: bool = True
     #: Also write ``<stem>.ply``: a coloured point cloud in metres (camera frame: x right, y down, z
     #: forward) of every pixel with a depth in ``(0, ply_max_depth]``.

@@ -56,14 +56,19 @@ import torch
 import torch.nn.functional as F
 from PIL import Image, ImageSequence, UnidentifiedImageError
 from rich.progress import Progress
-from torch import nn
 
 from undemon.checkpoint import build_dispnet
 from undemon.data.datamodule import intrinsics_from_camera_info
 from undemon.data.datasets import scale_intrinsics
 from undemon.errors import ConfigError, DataError
 from undemon.geometry import backproject
-from undemon.inference import disparity_to_depth, predict_disparity, resolve_device
+from undemon.inference import (
+    DisparityNet,
+    disparity_to_depth,
+    predict_disparity,
+    prepare_dispnet,
+    resolve_device,
+)
 from undemon.io import atomic_open
 from undemon.kitti.calib import load_cam_to_cam_calib
 from undemon.kitti.files import image_to_tensor, read_image, write_uint16_png
@@ -277,7 +282,11 @@ def write_outputs(output: Path, stem: str, disp: np.ndarray, depth: np.ndarray, 
 
 
 def predict_batch(
-    net: nn.Module, frames: Sequence[Frame], size: tuple[int, int], device: torch.device, post_process: bool
+    net: DisparityNet,
+    frames: Sequence[Frame],
+    size: tuple[int, int],
+    device: torch.device,
+    post_process: bool,
 ) -> list[np.ndarray]:
     """Left disparity of each frame at its own size: ``H_i,W_i`` float32 arrays (fraction of the width).
 
@@ -315,6 +324,8 @@ def run(
     calib: str | Path | None = None,
     baseline: float | None = None,
     device: Device = "auto",
+    backend: str = "auto",
+    precision: str = "32-true",
     progress: bool = True,
     save_ply: bool = False,
     ply_max_depth: float = 80.0,
@@ -323,10 +334,13 @@ def run(
 
     Frames are resized to the network's training size (the training pipeline's area filter), batched by
     ``batch_size`` whatever their native sizes, and the disparity is resized back to each input's size
-    (bilinear, ``align_corners=False``). See the module docstring for inputs, outputs and metric depth.
+    (bilinear, ``align_corners=False``). The network runs behind ``backend`` in ``precision``
+    (:func:`undemon.inference.prepare_dispnet`). See the module docstring for inputs, outputs and metric
+    depth.
 
     Raises:
-        ConfigError: invalid ``batch_size``, ``focal``, ``baseline`` or ``device``.
+        ConfigError: invalid ``batch_size``, ``focal``, ``baseline``, ``device``, ``backend`` or
+            ``precision``.
         DataError: missing input path, unreadable checkpoint or calibration file. Unreadable *frames*
             do not raise: they are logged and listed in the returned result.
     """
@@ -338,9 +352,9 @@ def run(
         raise ConfigError("ply_max_depth", f"must be positive (metres), got {ply_max_depth}")
     torch_device = resolve_device(device)
     files = list_inputs(input)
-    net, hparams = build_dispnet(ckpt_path)
-    net.to(torch_device)
+    dispnet, hparams = build_dispnet(ckpt_path)
     size = (int(hparams["height"]), int(hparams["width"]))
+    net = prepare_dispnet(dispnet, torch_device, backend, precision)
     camera = hparams["camera"]
     to_fraction = focal_fraction(float(camera["fx"]), focal, calib)
     to_intrinsics = intrinsics_fn(camera, focal, calib)

@@ -63,7 +63,12 @@ from undemon.eval.pose import (
 from undemon.eval.published import PublishedRow, published_rows
 from undemon.eval.stereo import DisparityMetrics, StereoMetrics
 from undemon.geometry import pose_vec_to_mat
-from undemon.inference import disparity_to_depth_at_gt, predict_disparity, resolve_device
+from undemon.inference import (
+    disparity_to_depth_at_gt,
+    predict_disparity,
+    prepare_dispnet,
+    resolve_device,
+)
 from undemon.io import atomic_open, atomic_write_bytes
 from undemon.kitti.files import ImageExt, load_image, read_poses, read_times, resolve_image
 from undemon.kitti.frames import source_offsets, target_position
@@ -93,22 +98,28 @@ log = logging.getLogger(__name__)
 
 @torch.no_grad()
 def predict_disparities(
-    dispnet: nn.Module, loader: DataLoader, device: torch.device, post_process: bool
+    dispnet: nn.Module,
+    loader: DataLoader,
+    device: torch.device,
+    post_process: bool,
+    backend: str = "auto",
+    precision: str = "32-true",
 ) -> tuple[Tensor, Tensor | None, list[dict[str, Any]]]:
-    """Finest-scale left disparities ``[N, H, W]`` (fraction of width, model resolution) in split order.
+    """Finest-scale left disparities ``[N, H, W]`` (fraction of width, model resolution) in split order,
+    with the network behind ``backend`` in ``precision`` (:func:`undemon.inference.prepare_dispnet`).
 
     Returns ``(raw, post-processed or None, per-sample extras)``; extras keep each batch's non-image keys
     (focal, baseline, GT tensors) for the metrics, indexed like the disparities.
     """
-    dispnet = dispnet.to(device).eval()
+    net = prepare_dispnet(dispnet, device, backend, precision, prefix="eval.")
     raw: dict[int, Tensor] = {}
     processed: dict[int, Tensor] = {}
     extras: dict[int, dict[str, Any]] = {}
     for batch in loader:
         left = batch["left"].to(device)
-        disp = predict_disparity(dispnet, left)
+        disp = predict_disparity(net, left)
         if post_process:
-            pp = predict_disparity(dispnet, left, post_process=True, disp=disp)
+            pp = predict_disparity(net, left, post_process=True, disp=disp)
         for i, index in enumerate(batch["index"].tolist()):
             raw[index] = disp[i].cpu()
             if post_process:
@@ -280,6 +291,8 @@ def _model_pass(
         _loader(dataset, settings),
         resolve_device(settings.device, "eval.device"),
         settings.post_process,
+        settings.backend,
+        settings.precision,
     )
     job.timing["model_pass"] = time.perf_counter() - started
     return out
