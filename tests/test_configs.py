@@ -337,3 +337,27 @@ def test_eval_and_predict_refuse_a_misspelt_key_at_composition(
     assert out.returncode == 1, text
     assert key.rsplit(".", 1)[-1] in text and "Traceback" not in text, text
     assert not (tmp_path / "Z").exists()  # nothing was predicted or written
+
+
+def test_trainer_gpu_is_set_for_speed(compose_train, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``trainer=gpu`` (and the paper recipe through it): bf16 autocast, cuDNN benchmark, channels_last,
+    compiled nets and losses, pinned memory, one loader worker per core but one."""
+    import os
+
+    from undemon.config import num_workers
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(12)), raising=False)
+    cfg = compose_train("experiment=paper_kitti", "data.root=/nonexistent")
+    assert cfg.trainer.precision == "bf16-mixed" and cfg.trainer.benchmark is True
+    assert cfg.trainer.deterministic is False and cfg.trainer.accelerator == "gpu"
+    assert dict(cfg.model.speed) == {
+        "channels_last": True,
+        "compile_nets": True,
+        "compile_losses": True,
+        "compile_mode": None,
+    }
+    assert cfg.data.pin_memory is True and cfg.data.num_workers == 11 and cfg.data.batch_size == 4
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(64)), raising=False)
+    assert num_workers() == 16
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    assert num_workers() == 1

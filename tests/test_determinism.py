@@ -63,13 +63,15 @@ def trainer_kwargs(tmp_path: Path):
         (["trainer=cpu"], True),
         (["trainer=ddp_cpu"], True),
         (["trainer=default", "trainer.accelerator=cpu"], True),
-        (["trainer=gpu"], "warn"),
+        (["trainer=gpu"], False),  # set for speed: cuDNN's fastest kernels (GPU runs are not bit-exact)
         (["trainer=ddp"], "warn"),
         (["trainer=default", "trainer.accelerator=gpu"], "warn"),
         (["trainer=gpu", "trainer.deterministic=true"], True),  # asked for explicitly: fails loudly on CUDA
     ],
 )
-def test_deterministic_is_true_on_cpu_and_warn_on_gpu(trainer_kwargs, overrides: list[str], expected) -> None:
+def test_deterministic_is_true_on_cpu_and_warn_or_off_on_gpu(
+    trainer_kwargs, overrides: list[str], expected
+) -> None:
     assert trainer_kwargs(*overrides)["deterministic"] == expected
 
 

@@ -637,6 +637,15 @@ def cpu_precision() -> str:
     return "bf16-mixed" if native else "32-true"
 
 
+def num_workers(limit: int = 16) -> int:
+    """``data.num_workers`` for a GPU run: one loader worker per core this process may use but one (for
+    the main process), at most ``limit``. Used as ``${undemon_num_workers:}``."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(limit, cores - 1))
+
+
 #: The validation metric that ranks checkpoints, by ``data.mode``: odometry data has GT poses, not depth.
 #: A stereo folder has no ground truth: its validation pairs (``data.val_split``) rank checkpoints by
 #: their reconstruction loss; without them only ``last.ckpt`` is written, at the end of training.
@@ -709,6 +718,8 @@ def register_configs() -> None:
         OmegaConf.register_new_resolver("undemon_run_dir", _run_dir)
     if not OmegaConf.has_resolver("undemon_cpu_precision"):
         OmegaConf.register_new_resolver("undemon_cpu_precision", cpu_precision)
+    if not OmegaConf.has_resolver("undemon_num_workers"):
+        OmegaConf.register_new_resolver("undemon_num_workers", num_workers)
     if not OmegaConf.has_resolver("undemon_val_monitor"):
         OmegaConf.register_new_resolver("undemon_val_monitor", val_monitor)
     if not OmegaConf.has_resolver("undemon_checkpoint_filename"):
