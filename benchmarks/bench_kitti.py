@@ -261,7 +261,8 @@ def run(
     return section
 
 
-def print_tables(section: dict[str, Any]) -> None:
+def tables(section: dict[str, Any]) -> list[bc.Table]:
+    out = []
     decode = section["decode"]
     if "error" in decode:
         print(f"kitti decode: {decode['error']}")
@@ -280,18 +281,29 @@ def print_tables(section: dict[str, Any]) -> None:
                     d["fast"]["max_abs_diff"],
                 ]
             )
-        bc.print_table(
-            f"decode + BOX resize {NATIVE[0]}x{NATIVE[1]} -> {TARGET[0]}x{TARGET[1]} (ms per image, median; "
-            f"fast = {', '.join(decode['fast_decoders']) or 'not installed'})",
-            ["file", "KB", "PIL", "fast", "PIL decode", "fast decode", "max diff"],
-            rows,
+        out.append(
+            bc.Table(
+                f"decode + BOX resize {NATIVE[0]}x{NATIVE[1]} -> {TARGET[0]}x{TARGET[1]} (ms per image, "
+                f"median; fast = {', '.join(decode['fast_decoders']) or 'not installed'})",
+                ["file", "KB", "PIL", "fast", "PIL decode", "fast decode", "max diff"],
+                rows,
+            )
         )
         draft = decode["jpg_q92"].get("draft_128x384")
         if draft:
-            print(
-                f"JPEG draft mode to 128x384: {draft['median_ms']} ms vs "
-                f"{draft['full_decode_median_ms']} ms full decode (max abs diff "
-                f"{draft['max_abs_diff']:.3f}, mean {draft['mean_abs_diff']:.4f})\n"
+            out.append(
+                bc.Table(
+                    f"JPEG draft mode to {SMALL[0]}x{SMALL[1]} (ms per image, median)",
+                    ["draft", "full decode", "max abs diff", "mean abs diff"],
+                    [
+                        [
+                            draft["median_ms"],
+                            draft["full_decode_median_ms"],
+                            draft["max_abs_diff"],
+                            draft["mean_abs_diff"],
+                        ]
+                    ],
+                )
             )
     for key in ("dataset_pil", "dataset_fast"):
         d = section.get(key, {})
@@ -304,32 +316,56 @@ def print_tables(section: dict[str, Any]) -> None:
             for k, v in d.items()
             if isinstance(v, dict)
         ]
-        bc.print_table(
-            f"KittiRawDataset at {TARGET[0]}x{TARGET[1]}, one worker ({key}); workers for d_dis_p at "
-            f"{w['gpu_its']:g} it/s x batch {w['batch']} = {w['samples_per_s_needed']:g} samples/s",
-            ["tree_num_frames", "images", "ms/sample", "samples/s/worker", "workers needed"],
-            rows,
+        out.append(
+            bc.Table(
+                f"KittiRawDataset at {TARGET[0]}x{TARGET[1]}, one worker ({key}); workers for d_dis_p at "
+                f"{w['gpu_its']:g} it/s x batch {w['batch']} = {w['samples_per_s_needed']:g} samples/s",
+                ["tree_num_frames", "images", "ms/sample", "samples/s/worker", "workers needed"],
+                rows,
+            )
         )
     world = section.get("world", {})
-    if "error" not in world:
-        bc.print_table(
-            "KITTI-shaped world generation (stereo frame at native size + Velodyne scan)",
-            ["case", "frames", "s/frame", "CPU-s/frame", "697 frames, CPU-min"],
-            [
+    if "error" in world:
+        print(f"kitti world: {world['error']}")
+    else:
+        out.append(
+            bc.Table(
+                "KITTI-shaped world generation (stereo frame at native size + Velodyne scan)",
+                ["case", "frames", "s/frame", "CPU-s/frame", "697 frames, CPU-min"],
                 [
-                    k,
-                    v["frames"],
-                    v["seconds_per_frame"],
-                    v["cpu_seconds_per_frame"],
-                    v["eigen_697_cpu_minutes"],
-                ]
-                for k, v in world.items()
-                if isinstance(v, dict)
-            ],
+                    [
+                        k,
+                        v["frames"],
+                        v["seconds_per_frame"],
+                        v["cpu_seconds_per_frame"],
+                        v["eigen_697_cpu_minutes"],
+                    ]
+                    for k, v in world.items()
+                    if isinstance(v, dict)
+                ],
+            )
         )
     e = section.get("eigen_697")
-    if e:
-        print(f"eigen_697: {json.dumps(e)}\n")
+    if e and "error" in e:
+        print(f"eigen_697: {e['error']}")
+    elif e:
+        out.append(
+            bc.Table(
+                f"eval.py over all {e['lines']} Eigen test lines (KITTI-shaped world, JPEG, render scale "
+                f"{e['render_scale']:g}, {e['workers']} workers; untrained checkpoint)",
+                ["generation s", "CPU-s/frame", "eval s", "evaluated images", "abs rel (untrained)"],
+                [
+                    [
+                        e["generation_seconds"],
+                        e["generation_cpu_seconds_per_frame"],
+                        e["eval_seconds"],
+                        e["evaluated_images"],
+                        e["abs_rel_untrained"],
+                    ]
+                ],
+            )
+        )
+    return out
 
 
 def main() -> None:
@@ -337,13 +373,10 @@ def main() -> None:
     parser.add_argument("--gpu-its", type=float, default=GPU_ITS, help="GPU steps/s to feed (default 20)")
     parser.add_argument("--skip-697", action="store_true", help="leave out the 697-line world and eval")
     args = parser.parse_args()
-    machine = bc.machine_info()
-    print(f"machine: {machine}")
+    usage = bc.Usage()
     section = run(quick=args.quick, repeats=args.repeats, gpu_its=args.gpu_its, skip_697=args.skip_697)
-    section["load_average_after"] = bc.load_average()
-    print_tables(section)
-    if args.json:
-        bc.write_json_atomic(args.json, {"machine": machine, "kitti": section, "command": bc.command_line()})
+    section["machine"] = bc.machine_info()
+    bc.finish(sys.modules[__name__], section, usage, args.json)
 
 
 if __name__ == "__main__":

@@ -8,10 +8,10 @@ recipe's 64x128 batch 8 and the paper's 256x512 batch 4):
   benchmark's synthetic world, each batch then augmented in the main process with the datamodule's own
   ``augment`` (what ``on_after_batch_transfer`` runs on the CPU). The first batch (worker start-up) is
   not timed. ``loader_only_samples_per_s`` is the same without augmentation.
-* ``epoch2``: the same for a second epoch over the persistent workers, and ``cached_decode``: the second
-  epoch with the prototype of decoded-image caching (``undemon.data.datasets.decode_rgb`` wrapped in a
-  per-worker LRU cache, so each PNG is decoded once per worker instead of once per use: a frame is the
-  target of one sample and a temporal source of two others). Its samples are checked to be identical.
+* ``epoch2``: the same for a second epoch over the persistent workers. ``+cache`` runs the same with
+  the recipe's decoded-image cache (``data.cache_mb`` of ``conf/experiment/synthetic.yaml``; the plain
+  case sets it to 0): from the second epoch on no PNG is decoded again. Its samples are checked to be
+  identical to the uncached ones.
 * ``loader_over_step_rate`` (computed by ``run_all.py``, or here with ``--step-rate``): the loader's
   samples/s divided by the ``d_dis_p`` full training step's samples/s at the same size.
 
@@ -23,7 +23,6 @@ The workers run while nothing else does; during training they share the 2 cores 
 
 from __future__ import annotations
 
-import functools
 import sys
 import time
 from pathlib import Path
@@ -60,26 +59,24 @@ def loader_case(
     max_batches: int,
     preset: str = "default",
     num_workers: int | None = None,
-    cached_decode: bool = False,
+    cache: bool = False,
     threads: int | None = None,
 ) -> dict[str, Any]:
-    """Loader throughput at one size (a spawned child runs this; the workers are its only children)."""
-    import bench_train
+    """Loader throughput at one size (a spawned child runs this; the workers are its only children).
+
+    ``cache``: the recipe's ``data.cache_mb``; otherwise 0 (every image decoded at every use).
+    """
     import torch
 
-    from undemon.data import datasets as kitti
     from undemon.data.datamodule import KittiDataModule
 
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(0)
     extra = [f"data.num_workers={num_workers}"] if num_workers is not None else []
-    data_cfg, _, _ = bench_train.data_config(preset, height, width, batch_size, extra=extra)
-    original_read_image = kitti.decode_rgb
-    if cached_decode:
-        # Workers are forked from this process, so they inherit the wrapped function; each fills its own
-        # cache. maxsize bounds the memory: 4096 decoded 128x416 images are ~650 MB per worker.
-        kitti.decode_rgb = functools.lru_cache(maxsize=4096)(original_read_image)
+    if not cache:
+        extra.append("data.cache_mb=0")
+    data_cfg, _, _ = bc.data_config(preset, height, width, batch_size, extra=extra)
     dm = KittiDataModule(data_cfg)
     dm.setup("fit")
     dataset = dm.datasets["train"]
@@ -89,8 +86,8 @@ def loader_case(
         "size": [height, width],
         "batch": batch_size,
         "num_workers": data_cfg.num_workers,
+        "cache_mb": data_cfg.cache_mb,
         "train_samples": len(dataset),
-        "cached_decode": cached_decode,
         "batches_timed": n_batches,
     }
     seconds, samples, _ = _iterate(loader, dm.augment, n_batches)
@@ -100,13 +97,16 @@ def loader_case(
     result["epoch2_samples_per_s"] = samples / seconds
     seconds, samples, _ = _iterate(loader, None, n_batches)
     result["loader_only_samples_per_s"] = samples / seconds
-    if cached_decode:
-        # The cache must not change a sample: compare one sample decoded with and without it.
-        cached = dataset[0]
-        kitti.decode_rgb = original_read_image
-        plain = dataset[0]
+    if cache:
+        # The cache must not change a sample: one sample read twice through it against an uncached read.
+        import dataclasses
+
+        plain = KittiDataModule(dataclasses.replace(data_cfg, cache_mb=0.0))
+        plain.setup("fit")
+        dataset[0]
+        cached, uncached = dataset[0], plain.datasets["train"][0]
         result["identical_samples"] = all(
-            torch.equal(cached[k], plain[k]) for k in ("left", "right", "sources", "sources_right")
+            torch.equal(cached[k], uncached[k]) for k in ("left", "right", "sources", "sources_right")
         )
     result["augment_ms_per_batch"] = _time_augment(dm, last)
     del loader  # shuts the persistent workers down, so their peak RSS is reported to us
@@ -128,8 +128,8 @@ def _time_augment(dm: Any, batch: dict[str, Any]) -> float:
 def run(
     quick: bool = False, repeats: int | None = None, step_rates: dict[str, float] | None = None
 ) -> dict[str, Any]:
-    """Every size, plain and with the decode cache; ``step_rates`` (samples/s per size key) adds the
-    ``loader_over_step_rate`` ratios."""
+    """Every size, without and with the recipe's image cache; ``step_rates`` (samples/s per size key)
+    adds the ``loader_over_step_rate`` ratios."""
     import torch
 
     threads = torch.get_num_threads()
@@ -144,8 +144,8 @@ def run(
             # No workers in the smoke run: forking workers from the test process is slow and pointless.
             common["num_workers"] = 0
         cases[key] = bc.run_isolated("bench_loader:loader_case", inline=quick, threads=threads, **common)
-        cases[key + "+cached_decode"] = bc.run_isolated(
-            "bench_loader:loader_case", inline=quick, threads=threads, cached_decode=True, **common
+        cases[key + "+cache"] = bc.run_isolated(
+            "bench_loader:loader_case", inline=quick, threads=threads, cache=True, **common
         )
     h, w, b = sizes[0]
     # The recipe's size is the headline (loader_over_step_rate); the paper's size is reported beside it.
@@ -167,45 +167,35 @@ def add_step_ratios(result: dict[str, Any], step_rates: dict[str, float]) -> Non
             case["epoch2_over_step_rate"] = case["epoch2_samples_per_s"] / rate
 
 
-def print_tables(result: dict[str, Any]) -> None:
+def tables(result: dict[str, Any]) -> list[bc.Table]:
     rows = []
     for key, case in result["cases"].items():
         if "error" in case:
-            rows.append([key, "error"] + ["-"] * 8)
+            print(f"{key}: {case['error'].splitlines()[0]}")
+            rows.append([key, "error", *["-"] * 9])
             continue
         rows.append(
             [
                 key,
                 case["num_workers"],
+                case["cache_mb"],
                 case["samples_per_s"],
                 case["epoch2_samples_per_s"],
                 case["loader_only_samples_per_s"],
                 case["augment_ms_per_batch"],
                 case.get("step_samples_per_s"),
                 case.get("loader_over_step_rate"),
-                case["peak_rss_mb_main"],
-                case["peak_rss_mb_worker"],
+                f"{case['peak_rss_mb_main']} / {case['peak_rss_mb_worker']}",
             ]
         )
-    bc.print_table(
-        "Data loader (decode + resize in workers, augmentation in the main process)",
-        [
-            "case",
-            "workers",
-            "samples/s",
-            "epoch 2",
-            "no aug",
-            "aug ms/batch",
-            "step samples/s",
-            "loader/step",
-            "RSS main MB",
-            "RSS worker MB",
-        ],
-        rows,
-    )
-    for key, case in result["cases"].items():
-        if "error" in case:
-            print(f"{key}: {case['error'].splitlines()[0]}")
+    header = ["case", "workers", "cache MB", "samples/s", "epoch 2", "no aug", "aug ms/batch"]
+    return [
+        bc.Table(
+            "Data loader (decode + resize in workers, augmentation in the main process)",
+            [*header, "step samples/s", "loader/step", "RSS main / worker MB"],
+            rows,
+        )
+    ]
 
 
 def main() -> None:
@@ -218,14 +208,12 @@ def main() -> None:
         help="d_dis_p full-step samples/s for a size, e.g. 64x128=40 (else taken from results.json)",
     )
     args = parser.parse_args()
+    usage = bc.Usage()
     rates = {k: float(v) for k, v in (item.split("=") for item in args.step_rate)}
     if not rates:
         rates = step_rates_from(bc.read_json(bc.DEFAULT_RESULTS).get("train", {}))
     result = run(quick=args.quick, repeats=args.repeats, step_rates=rates)
-    result["command"] = bc.command_line()
-    print_tables(result)
-    if args.json:
-        bc.write_json_atomic(args.json, result)
+    bc.finish(sys.modules[__name__], result, usage, args.json)
 
 
 def step_rates_from(train: dict[str, Any]) -> dict[str, float]:

@@ -1,4 +1,4 @@
-"""Training-step cost of ``d``, ``d_dis``, ``d_dis_p`` against the bare networks, plus loss prototypes.
+"""Training-step cost of ``d``, ``d_dis``, ``d_dis_p`` against the bare networks, and where the rest goes.
 
 What is measured (``train`` section of ``benchmarks/results.json``):
 
@@ -9,22 +9,21 @@ What is measured (``train`` section of ``benchmarks/results.json``):
   bookkeeping. The Trainer has the recipe's TensorBoard logger (in a temp dir, ``log_every_n_steps``
   of the recipe) but no checkpointing, progress bar, model summary or validation. The batch is a real
   un-augmented training batch of the synthetic world, decoded once and fed from memory, so the figure
-  is the step alone; the loader is measured by ``bench_loader.py`` (and ``loader=real`` here runs the
+  is the step alone; the loader is measured by ``bench_loader.py`` (and ``+real_loader`` here runs the
   same loop with the real DataLoader to show the end-to-end effect).
 * **bare**: the same nets' forward + backward with a trivial loss (sum of the output means), on inputs
   of the same shapes (DispNet ``B,3,H,W``, DISNet ``2B,4,H,W`` with DispNet's disparity as its 4th
   channel, as in the model, PoseNet ``B,3n,H,W``), timed inside the same process right after every
-  full step (a callback), so each full/bare pair sees the same machine load. ``optimizer``: one Adam
-  step over parameters of the same shapes, timed the same way.
-* ``overhead = median(full) / median(bare)`` — the issue's "full step ≤ 1.25x bare forward+backward".
-  ``overhead_vs_bare_plus_adam`` also counts the optimizer step as unavoidable work.
+  full step (a callback), so each full/bare pair sees the same machine load. ``adam``: one Adam step
+  over parameters of the same shapes, timed the same way.
+* ``overhead = median(full) / median(bare)``; ``overhead_vs_bare_plus_adam`` also counts the optimizer
+  step as unavoidable work. The headline ``step_overhead_d_dis_p_eager`` (``_256x512``) is the default
+  eager float32 ``d_dis_p`` step at the recipe's 64x128 batch 8 (the paper's 256x512 batch 4): the
+  median of ``runs`` measurements, each in its own process.
+* ``losses``: forward + backward of each loss function and warp of the step at its scale-0 shapes, and
+  how often the step calls it — where the time between bare and full goes.
 
-Prototypes (``prototypes`` section, each checked numerically against the project's function): SSIM
-with ``avg_pool2d`` window means (the formulation before ``box_mean3x3``), eager and compiled; the
-appearance loss compiled (``model.speed.compile_losses``); the row warp via a 1-D gather and
-compiled.
-
-    python benchmarks/bench_train.py [--quick] [--models d,d_dis,d_dis_p] [--json out.json]
+    python benchmarks/bench_train.py [--quick] [--models d,d_dis,d_dis_p] [--runs 3] [--json out.json]
 """
 
 from __future__ import annotations
@@ -45,47 +44,6 @@ MODELS = ("d", "d_dis", "d_dis_p")
 #: paper trains at 256x512.
 DEFAULT_SIZE = (64, 128)
 PAPER_SIZE = (256, 512)
-
-
-# ------------------------------------------------------------------------------------------ config
-def compose_config(overrides: list[str]) -> Any:
-    """The composed ``train`` config (Hydra compose API) with ``overrides``, as ``python train.py``
-    would see it (``experiment=synthetic`` is the default recipe)."""
-    from hydra import compose, initialize_config_dir
-
-    from undemon.config import register_configs
-
-    register_configs()
-
-    with initialize_config_dir(config_dir=str(bc.REPO_ROOT / "conf"), version_base="1.3"):
-        return compose("train", overrides=[f"paths.root_dir={bc.REPO_ROOT}", *overrides])
-
-
-def data_config(
-    preset: str,
-    height: int,
-    width: int,
-    batch_size: int,
-    model: str = "d_dis_p",
-    extra: list[str] | None = None,
-) -> tuple[Any, Any, Any]:
-    """``(DataConfig, ModelConfig, composed cfg)`` of the recipe at the given size, reading the benchmark
-    world of ``preset``."""
-    from undemon.config import DataConfig, ModelConfig, to_dataclass
-
-    root = bc.synthetic_root(preset)
-    cfg = compose_config(
-        [
-            f"model={model}",
-            f"data.root={root}",
-            f"data.synthetic.preset={preset}",
-            f"data.height={height}",
-            f"data.width={width}",
-            f"data.batch_size={batch_size}",
-            *(extra or []),
-        ]
-    )
-    return to_dataclass(cfg.data, DataConfig), to_dataclass(cfg.model, ModelConfig), cfg
 
 
 def first_batch(data_cfg: Any) -> dict[str, Any]:
@@ -199,18 +157,16 @@ def train_case(
     compile_nets: bool = False,
     compile_losses: bool = False,
     fused_adam: bool | None = None,
-    pooled_ssim_patch: bool = False,
+    benchmark: bool | None = None,
 ) -> dict[str, Any]:
     """Full steps (Trainer) interleaved with bare forward+backward steps; one spawned child runs this.
 
     ``loader="cached"`` feeds one decoded batch from memory; ``"real"`` uses the datamodule's real
     DataLoader (workers decode PNGs while the step runs), bare steps are then skipped.
     ``channels_last``, ``compile_nets``, ``compile_losses`` (``model.speed.*``), ``fused_adam``
-    (``model.optim.fused``) and ``precision`` (a Lightning precision string) are the switches the issue
-    asks about, set through the model config as a user would; ``accelerator="gpu"`` runs
-    on the first CUDA device (``benchmarks/bench_gpu.py``). ``pooled_ssim_patch`` swaps
-    ``undemon.losses.ssim`` for :func:`pooled_ssim` in this process, to measure that alternative end to
-    end.
+    (``model.optim.fused``) and ``precision`` (a Lightning precision string) are set through the model
+    config as a user would; ``accelerator="gpu"`` runs on the first CUDA device (``bench_gpu.py``),
+    where ``benchmark`` is the Trainer's (``torch.backends.cudnn.benchmark``).
     """
     import torch
     from lightning.pytorch import Callback, Trainer, seed_everything
@@ -221,16 +177,9 @@ def train_case(
 
     if threads:
         torch.set_num_threads(threads)
-    if pooled_ssim_patch:
-        import functools
-
-        import undemon.losses
-
-        # appearance_loss looks the name up at call time; the original is bound before the swap.
-        undemon.losses.ssim = functools.partial(undemon.losses.ssim, window_mean=avg_pool3x3)
     warnings.filterwarnings("ignore")  # Lightning's "few workers" / "no val" advice is not the point here
     seed_everything(0, workers=True)
-    data_cfg, model_cfg, cfg = data_config(preset, height, width, batch_size, model_name)
+    data_cfg, model_cfg, cfg = bc.data_config(preset, height, width, batch_size, model_name)
     model_cfg.speed.channels_last = channels_last
     model_cfg.speed.compile_nets = compile_nets
     model_cfg.speed.compile_losses = compile_losses
@@ -330,6 +279,7 @@ def train_case(
             limit_val_batches=0,
             num_sanity_val_steps=0,
             deterministic=False,
+            benchmark=benchmark,
             default_root_dir=tmp,
         )
         started = time.perf_counter()
@@ -362,7 +312,6 @@ def train_case(
         "compile": compile_nets,
         "compile_losses": compile_losses,
         "fused_adam": model_cfg.optim.fused,
-        "pooled_ssim_patch": pooled_ssim_patch,
         "device": torch.cuda.get_device_name(0) if on_gpu else bc.cpu_model(),
         "gpu_peak_mb_bare": gpu_bare,
         "gpu_peak_mb_full": gpu_full,
@@ -383,142 +332,65 @@ def train_case(
     return result
 
 
-# ------------------------------------------------------------------------------------- prototypes
-def avg_pool3x3(t: Any) -> Any:
-    """3x3 window means by ``F.avg_pool2d`` (monodepth's formulation, the project's before
-    ``box_mean3x3``)."""
-    import torch.nn.functional as F
-
-    return F.avg_pool2d(t, kernel_size=3, stride=1)
-
-
-def pooled_ssim(x: Any, y: Any, padding: str = "valid") -> Any:
-    """:func:`undemon.losses.ssim` with its window means taken by :func:`avg_pool3x3`."""
-    from undemon.losses import ssim
-
-    return ssim(x, y, padding, window_mean=avg_pool3x3)
-
-
-def gather_warp_horizontal(img: Any, disp: Any) -> Any:
-    """``warp_horizontal(img, disp, "zeros")`` as an explicit 2-tap linear interpolation along rows.
-
-    Column ``x + d·W`` is split into ``floor`` and fraction; the two neighbours are read with
-    ``torch.gather`` from a zero-padded copy (so samples within 1 px outside ramp to 0, beyond read 0,
-    as ``grid_sample``'s zeros padding with ``align_corners=True``). No permute/reshape to height-1
-    images and no 2-D grid, and the backward is two scatter-adds instead of ``grid_sampler_2d_backward``.
-    """
-    import torch
-    import torch.nn.functional as F
-
-    b, c, h, w = img.shape
-    x = torch.arange(w, device=img.device, dtype=img.dtype) + disp * w  # B,1,H,W
-    x0 = torch.floor(x)
-    frac = x - x0
-    # Padded column index: image column k sits at k + 1; clamp to the pad columns 0 and w + 1, which hold
-    # zeros, so any sample beyond the ramp reads 0.
-    i0 = (x0 + 1).clamp(0, w + 1).long()
-    i1 = (x0 + 2).clamp(0, w + 1).long()
-    padded = F.pad(img, (1, 1))
-    v0 = torch.gather(padded, 3, i0.expand(b, c, h, w))
-    v1 = torch.gather(padded, 3, i1.expand(b, c, h, w))
-    return v0 * (1 - frac) + v1 * frac
-
-
-def compare_alternative(
-    reference: Any, alternative: Any, inputs: tuple[Any, ...], repeats: int
+# ----------------------------------------------------------------------------------------- losses
+def loss_case(
+    height: int, width: int, batch: int, repeats: int, threads: int | None = None
 ) -> dict[str, Any]:
-    """Forward + backward (of the output's mean) of ``reference(*inputs)`` and ``alternative(*inputs)``:
-    timings, speed-up of the alternative, and the largest deviation of outputs and input gradients."""
+    """Forward + backward of each loss function / warp of ``compute_losses`` at its scale-0 shapes (a
+    spawned child runs this), with how often one ``d_dis_p`` step calls it at scale 0 (each call at
+    scale ``s`` costs about ``4^-s`` of it, so a term over the 4 scales costs ~1.33 scale-0 calls)."""
     import torch
 
-    leaves = tuple(t for t in inputs if t.requires_grad)
-
-    def outputs_and_grads(fn: Any) -> tuple[Any, tuple[Any, ...]]:
-        out = fn(*inputs)
-        return out.detach(), torch.autograd.grad(out.mean(), leaves)
-
-    def fwd_bwd(fn: Any) -> Any:
-        return lambda: outputs_and_grads(fn)
-
-    out_ref, g_ref = outputs_and_grads(reference)
-    out_alt, g_alt = outputs_and_grads(alternative)
-    # Two warm-up calls: a compiled function builds its graph in the first and may recompile once
-    # when the shapes of the second call mark a dimension dynamic.
-    t_ref = bc.time_calls(fwd_bwd(reference), repeats=repeats, warmup=2)
-    t_alt = bc.time_calls(fwd_bwd(alternative), repeats=repeats, warmup=2)
-    return {
-        "reference": t_ref.summary(),
-        "alternative": t_alt.summary(),
-        "speedup": t_ref.median / t_alt.median,
-        "max_abs_diff": float((out_ref - out_alt).abs().max()),
-        "max_abs_grad_diff": max(float((a - b).abs().max()) for a, b in zip(g_ref, g_alt, strict=True)),
-    }
-
-
-def prototype_case(
-    height: int, width: int, batch: int, repeats: int, threads: int | None = None, compiled: bool = True
-) -> dict[str, Any]:
-    """The loss functions against alternative implementations: forward+backward time and deviation.
-
-    Shapes are those of one scale-0 stereo term of ``compute_losses`` (``2B,3,H,W`` images and a
-    ``2B,1,H,W`` disparity) at ``height x width``. Each entry is ``"function → alternative"``; a
-    speed-up above 1 means the alternative is faster. ``compiled`` adds the ``torch.compile``
-    comparisons behind ``model.speed.compile_losses`` (minutes of compilation with a cold cache).
-    """
-    import torch
-
-    from undemon.geometry import warp_horizontal
-    from undemon.losses import appearance_loss, ssim
+    from undemon.geometry import image_pyramid, in_view_mask, inverse_warp, pose_vec_to_mat, warp_horizontal
+    from undemon.losses import appearance_loss, lr_consistency_loss, smoothness_loss
 
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(0)
-    n = 2 * batch
-    x = torch.rand(n, 3, height, width)
-    y = (x + 0.1 * torch.randn_like(x)).clamp(0, 1).requires_grad_()
-    src = x.clone().requires_grad_()
-    # Disparities up to 30 % of the width, so many samples leave the image (tests the padding).
-    disp = (0.3 * torch.rand(n, 1, height, width)).requires_grad_()
+    n, b, s = 2 * batch, batch, 2  # stacked stereo views; 2 temporal sources
+    images = torch.rand(n, 3, height, width)
+    estimate = (images + 0.1 * torch.randn_like(images)).clamp(0, 1).requires_grad_()
+    disp = (0.02 + 0.05 * torch.rand(n, 1, height, width)).requires_grad_()
+    mask = in_view_mask(-disp.detach())
+    k = torch.tensor([[0.58 * width, 0.0, width / 2], [0.0, 1.92 * height, height / 2], [0.0, 0.0, 1.0]])
+    pose = pose_vec_to_mat(0.01 * torch.randn(b * s, 6))
+    depth = (10 + 20 * torch.rand(b * s, 1, height, width)).requires_grad_()
+    src = images[: b * s].clone().requires_grad_()
 
-    def warp(img: Any, d: Any) -> Any:
-        return warp_horizontal(img, -d)
+    def backward(out: Any) -> None:
+        (out if out.dim() == 0 else out.mean()).backward()
 
-    def gather_warp(img: Any, d: Any) -> Any:
-        return gather_warp_horizontal(img, -d)
-
-    cases: dict[str, tuple[Any, Any, tuple[Any, ...]]] = {
-        "ssim → avg_pool2d": (ssim, pooled_ssim, (x, y)),
-        "warp_horizontal → gather": (warp, gather_warp, (src, disp)),
+    cases: dict[str, tuple[Any, int]] = {
+        "appearance_loss": (lambda: backward(appearance_loss(images, estimate)), 4),  # L2ap + L3ap (B·2)
+        "appearance_loss (masked)": (lambda: backward(appearance_loss(images, estimate, mask=mask)), 2),
+        "smoothness_loss": (lambda: backward(smoothness_loss(disp, images)), 2),
+        "lr_consistency_loss": (lambda: backward(lr_consistency_loss(disp[:b], disp[b:])), 1),
+        "warp_horizontal": (lambda: backward(warp_horizontal(images, -disp)), 2),
+        "inverse_warp": (lambda: backward(inverse_warp(src, depth, pose, k.expand(b * s, 3, 3))[0]), 1),
+        "image_pyramid (no grad)": (lambda: image_pyramid(images, 4), 1),
     }
-    if compiled:
-
-        def compile_(fn: Any) -> Any:
-            return torch.compile(fn, dynamic=True)
-
-        cases.update(
-            {
-                "ssim (compiled) → avg_pool2d (compiled)": (compile_(ssim), compile_(pooled_ssim), (x, y)),
-                "appearance_loss → compiled": (appearance_loss, compile_(appearance_loss), (x, y)),
-                "warp_horizontal → compiled": (warp, compile_(warp), (src, disp)),
-            }
-        )
-    out: dict[str, Any] = {"size": [height, width], "batch": n, "alternatives": {}}
-    for name, (reference, alternative, inputs) in cases.items():
-        out["alternatives"][name] = compare_alternative(reference, alternative, inputs, repeats)
+    out: dict[str, Any] = {"size": [height, width], "batch": batch, "functions": {}}
+    for name, (fn, calls) in cases.items():
+        timing = bc.time_calls(fn, repeats=repeats, warmup=1)
+        out["functions"][name] = {**timing.summary(), "scale0_calls_per_step": calls}
     return out
 
 
 # -------------------------------------------------------------------------------------------- run
-#: Switches measured on the full model at the default size: case suffix -> train_case keyword arguments.
+#: Switches measured on the full model at the recipe's size: case suffix -> train_case keyword arguments.
 VARIANTS: dict[str, dict[str, Any]] = {
     "bf16-mixed": {"precision": "bf16-mixed"},
     "channels_last": {"channels_last": True},
     "compile_losses": {"compile_losses": True},
     "compile_all": {"compile_losses": True, "compile_nets": True},
     "unfused_adam": {"fused_adam": False},
-    "avg_pool_ssim": {"pooled_ssim_patch": True},
     "real_loader": {"loader": "real"},
 }
+#: The variants of a default run (the others on request: ``--train-variants``): the recipe's precision
+#: on CPUs with bf16 units.
+DEFAULT_VARIANTS: tuple[str, ...] = ("bf16-mixed",)
+HEADLINE = "d_dis_p@64x128b8"
+HEADLINE_256 = "d_dis_p@256x512b4"
 
 
 def run(
@@ -527,15 +399,14 @@ def run(
     models: list[str] | None = None,
     paper_size: bool = True,
     variants: list[str] | None = None,
-    runs: int = 1,
+    runs: int = 3,
 ) -> dict[str, Any]:
     """All cases of this topic (``variants``: a subset of :data:`VARIANTS`); returns the ``train``
     results section.
 
-    ``runs > 1`` measures every ``d_dis_p`` case at the recipe's size (the candidates for the headline
-    ratio) that many times, each in its own process (the 256x512 cases, minutes each, run once): this
-    VM's speed drifts between minutes, and one process's ratio moved between 1.16 and 1.32 for the same
-    code, so the figure is the median run (see `repeated_case`).
+    The two headline cases (eager float32 ``d_dis_p`` at 64x128 batch 8 and 256x512 batch 4) are each
+    measured ``runs`` times in separate processes and reported as the median run: this VM's speed
+    drifts between minutes, and one process's ratio moved by ±0.1 for the same code.
     """
     import torch
 
@@ -547,179 +418,130 @@ def run(
     h, w = DEFAULT_SIZE
     # d_dis_p first: the headline case is measured even if a later case fails or time runs out.
     chosen = models or (["d_dis_p"] if quick else ["d_dis_p", "d", "d_dis"])
-    cases: dict[str, Any] = {}
+    chosen_variants = [] if quick else list(DEFAULT_VARIANTS if variants is None else variants)
     common = {"steps": steps, "warmup": warmup, "preset": preset, "threads": threads, "inline": quick}
     size = {"height": h, "width": w, "batch_size": batch}
-    chosen_variants = [] if quick else (variants if variants is not None else list(VARIANTS))
+    cases: dict[str, Any] = {}
     for name in chosen:
         cases[f"{name}@{h}x{w}b{batch}"] = repeated_case(
-            runs if name == "d_dis_p" else 1, model_name=name, **size, **common
+            runs if name == "d_dis_p" and not quick else 1, model_name=name, **size, **common
         )
     for variant in chosen_variants:
         cases[f"d_dis_p@{h}x{w}b{batch}+{variant}"] = repeated_case(
-            runs, model_name="d_dis_p", **size, **VARIANTS[variant], **common
+            1, model_name="d_dis_p", **size, **VARIANTS[variant], **common
         )
     if paper_size and not quick:
         ph, pw = PAPER_SIZE
-        paper = {"height": ph, "width": pw, "batch_size": 4, "steps": max(3, steps // 3), "warmup": 2}
-        paper_common = {**paper, "model_name": "d_dis_p", "preset": preset, "threads": threads}
-        cases[f"d_dis_p@{ph}x{pw}b4"] = repeated_case(1, **paper_common)
-        # The compiled losses, the best configuration at the recipe's size, at the paper's size too.
-        if "compile_losses" in chosen_variants:
-            cases[f"d_dis_p@{ph}x{pw}b4+compile_losses"] = repeated_case(
-                1, **paper_common, **VARIANTS["compile_losses"]
-            )
-    prototypes = {
+        paper = {"height": ph, "width": pw, "batch_size": 4, "steps": max(3, steps // 3), "warmup": 1}
+        cases[f"d_dis_p@{ph}x{pw}b4"] = repeated_case(
+            runs, model_name="d_dis_p", preset=preset, threads=threads, **paper
+        )
+    losses = {
         f"{h}x{w}b{batch}": bc.run_isolated(
-            "bench_train:prototype_case",
+            "bench_train:loss_case",
             inline=quick,
             height=h,
             width=w,
             batch=batch,
-            repeats=3 if quick else 20,
+            repeats=2 if quick else 10,
             threads=threads,
-            compiled=not quick,
         )
     }
-    if not quick:
-        prototypes["256x512b4"] = bc.run_isolated(
-            "bench_train:prototype_case",
-            height=256,
-            width=512,
-            batch=4,
-            repeats=10,
-            threads=threads,
-            compiled=False,  # the compiled comparisons are made at the recipe's size
-        )
-    default_key = f"d_dis_p@{h}x{w}b{batch}"
-    # The headline is the best d_dis_p configuration at this size (each against its own bare nets, in the
-    # same precision and layout), as the issue asks for the step "close to what the hardware allows";
-    # the default eager fp32 figure is kept beside it.
-    best_key = best_case(cases, default_key)
-    paper_key = best_case(cases, f"d_dis_p@{PAPER_SIZE[0]}x{PAPER_SIZE[1]}b4")
+    headline = f"d_dis_p@{h}x{w}b{batch}"
     return {
         "cases": cases,
-        "prototypes": prototypes,
+        "losses": losses,
         "runs": runs,
-        "headline_case": best_key,
-        "step_overhead_d_dis_p": cases.get(best_key, {}).get("overhead"),
-        "step_overhead_d_dis_p_default": cases.get(default_key, {}).get("overhead"),
-        "paper_size_case": paper_key,
-        "step_overhead_d_dis_p_256x512": cases.get(paper_key, {}).get("overhead"),
+        "step_overhead_d_dis_p_eager": cases.get(headline, {}).get("overhead"),
+        "step_overhead_d_dis_p_eager_256x512": cases.get(HEADLINE_256, {}).get("overhead"),
     }
-
-
-def best_case(cases: dict[str, Any], prefix: str) -> str:
-    """The key of the lowest-overhead case among those named ``prefix`` or ``prefix+variant``
-    (``prefix`` itself when none was measured)."""
-    measured = {
-        k: c for k, c in cases.items() if (k == prefix or k.startswith(prefix + "+")) and c.get("overhead")
-    }
-    return min(measured, key=lambda k: measured[k]["overhead"]) if measured else prefix
 
 
 def repeated_case(runs: int, **kwargs: Any) -> dict[str, Any]:
-    """`train_case` ``runs`` times, each in a fresh process; the result of the median run.
-
-    The returned case is the run whose overhead is the median one (for an even count, the lower of the
-    two middle runs), with ``runs``: each run's ``overhead``, ``overhead_pairwise_median``, full and bare
-    medians (ms) and ``fit_seconds``, in the order measured. Failed runs are listed with their error and
-    left out of the median; if all fail, the first error is returned.
-    """
+    """`train_case` ``runs`` times, each in a fresh process; the run with the median overhead
+    (:func:`bench_common.median_run`), with every run's ``overhead`` in ``runs``."""
     results = [bc.run_isolated("bench_train:train_case", **kwargs) for _ in range(max(1, runs))]
-    if runs <= 1:
-        return results[0]
-    good = [r for r in results if r.get("overhead") is not None]
-    if not good:
-        return results[0]
-    ranked = sorted(good, key=lambda r: r["overhead"])
-    case = dict(ranked[(len(ranked) - 1) // 2])
-    case["runs"] = [
-        {"error": r["error"].splitlines()[0]}
-        if "error" in r
-        else {
-            "overhead": r.get("overhead"),
-            "overhead_pairwise_median": r.get("overhead_pairwise_median"),
-            "full_ms": r["full"]["median_s"] * 1e3,
-            "bare_ms": r.get("bare", {}).get("median_s", float("nan")) * 1e3,
-            "fit_seconds": r.get("fit_seconds"),
-        }
-        for r in results
-    ]
-    return case
+    return results[0] if runs <= 1 else bc.median_run(results, "overhead")
 
 
-def print_tables(result: dict[str, Any]) -> None:
+def tables(result: dict[str, Any]) -> list[bc.Table]:
     rows = []
     for key, case in result["cases"].items():
         if "error" in case:
-            rows.append([key, "error"] + ["-"] * 7)
+            print(f"{key}: {case['error'].splitlines()[0]}")
+            rows.append([key, "error", *["-"] * 7])
             continue
+        runs = [r.get("overhead") for r in case.get("runs", [])]
+        spread = f" (runs: {', '.join(bc.format_significant(v) for v in runs)})" if runs else ""
         rows.append(
             [
                 key,
                 case["full"]["median_s"] * 1e3,
                 case.get("bare", {}).get("median_s", float("nan")) * 1e3,
                 case.get("adam", {}).get("median_s", float("nan")) * 1e3,
-                case.get("overhead"),
+                bc.format_significant(case.get("overhead")) + spread,
                 case.get("overhead_vs_bare_plus_adam"),
                 case["samples_per_s"],
                 case["steps_timed"],
                 case["peak_rss_mb_full"],
             ]
         )
-    bc.print_table(
-        "Training step: full (Trainer: augmentation + losses + backward + Adam + logging) vs bare nets",
-        [
-            "case",
-            "full ms",
-            "bare f+b ms",
-            "adam ms",
-            "full/bare",
-            "full/(bare+adam)",
-            "samples/s",
-            "n",
-            "peak RSS MB",
-        ],
-        rows,
-    )
-    for key, case in result["cases"].items():
-        if "error" in case:
-            print(f"{key}: {case['error'].splitlines()[0]}")
-    rows = []
-    for key, proto in result["prototypes"].items():
-        if "error" in proto:
-            rows.append([key, "error", "-", "-", "-", "-"])
+    out = [
+        bc.Table(
+            "Training step: full (Trainer: augmentation + losses + backward + Adam + logging) vs bare nets",
+            [
+                "case",
+                "full ms",
+                "bare f+b ms",
+                "adam ms",
+                "full/bare",
+                "full/(bare+adam)",
+                "samples/s",
+                "n",
+                "peak RSS MB",
+            ],
+            rows,
+        )
+    ]
+    for key, part in result.get("losses", {}).items():
+        if "error" in part:
+            print(f"losses {key}: {part['error'].splitlines()[0]}")
             continue
-        for name, p in proto["alternatives"].items():
-            rows.append(
+        out.append(
+            bc.Table(
+                f"Loss functions at scale 0, {key} (forward + backward, median)",
+                ["function", "ms", "scale-0 calls per d_dis_p step", "ms per step (x 1.33 for 4 scales)"],
                 [
-                    f"{name} {key}",
-                    p["reference"]["median_s"] * 1e3,
-                    p["alternative"]["median_s"] * 1e3,
-                    p["speedup"],
-                    p["max_abs_diff"],
-                    p["max_abs_grad_diff"],
-                ]
+                    [
+                        name,
+                        f["median_s"] * 1e3,
+                        f["scale0_calls_per_step"],
+                        f["median_s"] * 1e3 * f["scale0_calls_per_step"] * 4 / 3,
+                    ]
+                    for name, f in part["functions"].items()
+                ],
             )
-    bc.print_table(
-        "Loss functions vs alternatives (forward + backward of one scale-0 stereo term)",
-        ["function → alternative", "function ms", "alternative ms", "speed-up", "max|Δ| out", "max|Δ| grad"],
-        rows,
-    )
+        )
+    return out
 
 
 def main() -> None:
     parser = bc.base_parser(__doc__.splitlines()[0])
     parser.add_argument("--models", default=None, help="comma-separated subset of d,d_dis,d_dis_p")
+    parser.add_argument("--variants", default=None, help=f"comma-separated subset of {','.join(VARIANTS)}")
+    parser.add_argument("--runs", type=int, default=3, help="processes per headline case (median run)")
     parser.add_argument("--no-paper-size", action="store_true", help="skip the 256x512 case")
     args = parser.parse_args()
-    models = args.models.split(",") if args.models else None
-    result = run(quick=args.quick, repeats=args.repeats, models=models, paper_size=not args.no_paper_size)
-    result["command"] = bc.command_line()
-    print_tables(result)
-    if args.json:
-        bc.write_json_atomic(args.json, result)
+    usage = bc.Usage()
+    result = run(
+        quick=args.quick,
+        repeats=args.repeats,
+        models=args.models.split(",") if args.models else None,
+        paper_size=not args.no_paper_size,
+        variants=[v for v in args.variants.split(",") if v] if args.variants is not None else None,
+        runs=args.runs,
+    )
+    bc.finish(sys.modules[__name__], result, usage, args.json)
 
 
 if __name__ == "__main__":

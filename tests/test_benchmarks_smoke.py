@@ -1,7 +1,8 @@
 """Smoke test of ``benchmarks/``: every topic runs end to end at ``--quick`` size, so the scripts never rot.
 
 Nothing here asserts a timing (the figures of a quick run on a shared machine mean nothing); only that
-each script runs, fills the keys ``results.json`` promises and prints its tables.
+each script runs, fills the keys ``results.json`` promises, checks what it compares and prints its
+tables.
 """
 
 from __future__ import annotations
@@ -17,10 +18,13 @@ import pytest
 
 BENCH_DIR = Path(__file__).resolve().parents[1] / "benchmarks"
 HEADLINE_KEYS = (
-    "dispnet_matmul_fraction",
-    "step_overhead_d_dis_p",
+    "gt_speedup_vs_reference",
+    "dispnet_fp32_fraction",
+    "dispnet_bf16_fraction",
+    "step_overhead_d_dis_p_eager",
     "loader_over_step_rate",
     "eigen_eval_seconds",
+    "bench_seconds",
 )
 
 
@@ -34,16 +38,15 @@ def bench(monkeypatch: pytest.MonkeyPatch, tiny_dataset: Path):
     return bench_common
 
 
-# Every topic end to end takes minutes on 2 cores: kept out of the default suite, run by `pytest -m slow`.
+# Every topic end to end takes a minute or two on 2 cores: kept out of the default suite.
 @pytest.mark.slow
 def test_run_all_quick_writes_every_headline_key(
-    bench, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    bench, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     import run_all
 
     out = tmp_path / "results.json"
-    monkeypatch.setattr(sys, "argv", ["run_all.py", "--quick", "--out", str(out)])
-    run_all.main()
+    run_all.main(["--quick", "--out", str(out)])
 
     results = json.loads(out.read_text())
     for key in HEADLINE_KEYS:
@@ -53,77 +56,122 @@ def test_run_all_quick_writes_every_headline_key(
         op, bound = target["target"].split()
         assert target["value"] == results[key]
         assert target["met"] is (results[key] >= float(bound) if op == ">=" else results[key] <= float(bound))
+    assert results["targets"]["bench_seconds"]["target"] == "<= 120"
     assert set(results["nets"]["nets"]) == {"dispnet", "disnet", "posenet"}
     assert results["nets"]["nets"]["dispnet"]["params"] == 8_003_016
+    # Every backend measured went through the product's check against the plain network.
+    for variant, case in results["nets"]["inference"].items():
+        assert "error" not in case, variant
+        assert case["b1"]["max_abs_diff_vs_fp32"] <= 1e-3, variant
     assert "error" not in results["train"]["cases"]["d_dis_p@64x128b2"]
-    # The prototypes must agree with the project's functions (not a timing: a correctness check).
-    proto = results["train"]["prototypes"]["64x128b2"]
-    assert set(proto["alternatives"]) == {"ssim → avg_pool2d", "warp_horizontal → gather"}
-    # Summation order differs (shifted adds vs pooling); E[x²] - μ² amplifies that to ~1e-5 in SSIM.
-    assert proto["alternatives"]["ssim → avg_pool2d"]["max_abs_diff"] < 1e-4
-    assert proto["alternatives"]["ssim → avg_pool2d"]["max_abs_grad_diff"] < 1e-5
-    assert proto["alternatives"]["warp_horizontal → gather"]["max_abs_diff"] < 1e-4
-    assert results["loader"]["cases"]["64x128b2+cached_decode"]["identical_samples"] is True
-    assert results["eval"]["case"]["prototype"]["identical_maps"] is True
+    assert set(results["train"]["losses"]["64x128b2"]["functions"]) >= {"appearance_loss", "inverse_warp"}
+    assert results["loader"]["cases"]["64x128b2+cache"]["identical_samples"] is True
+    reference = results["eval"]["reference"]
+    assert reference["gt_reference"]["identical_maps"] == {"lidar_x": True, "camera_z": True}
+    assert reference["cache_reference"]["identical_after_load"] is True
     assert results["machine"]["cores"] == os.cpu_count()
     printed = capsys.readouterr().out
-    for title in (
-        "DispNet inference",
-        "Training step",
-        "Data loader",
-        "Eigen evaluation",
-        "Issue #8 targets",
-    ):
+    for title in ("DispNet inference", "Training step", "Data loader", "LiDAR ground truth", "Targets"):
         assert title in printed
+    markdown = subprocess.run(
+        [sys.executable, str(BENCH_DIR / "run_all.py"), "--markdown", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert markdown.returncode == 0, markdown.stderr
+    assert "| gt_speedup_vs_reference" in markdown.stdout and "`python" in markdown.stdout
 
 
-def test_only_merges_into_existing_results(bench, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_only_merges_into_existing_results(bench, tmp_path: Path) -> None:
     """``--only eval`` keeps the other sections of an existing file and recomputes the headline."""
     import run_all
 
     out = tmp_path / "results.json"
-    out.write_text(json.dumps({"nets": {"dispnet_matmul_fraction": 0.5}}))
-    monkeypatch.setattr(sys, "argv", ["run_all.py", "--quick", "--only", "eval", "--out", str(out)])
-    run_all.main()
+    out.write_text(json.dumps({"nets": {"dispnet_fp32_fraction": 0.5}, "bench_seconds": 700.0}))
+    run_all.main(["--quick", "--only", "eval", "--out", str(out)])
     results = json.loads(out.read_text())
-    assert results["nets"] == {"dispnet_matmul_fraction": 0.5}
-    assert results["dispnet_matmul_fraction"] == 0.5
-    assert results["targets"]["dispnet_matmul_fraction"]["met"] is False
-    assert isinstance(results["eigen_eval_seconds"], float)
+    assert results["nets"] == {"dispnet_fp32_fraction": 0.5}
+    assert results["dispnet_fp32_fraction"] == 0.5
+    assert results["targets"]["dispnet_fp32_fraction"]["met"] is False
+    assert results["bench_seconds"] == 700.0  # a partial run does not replace the whole run's time
+    assert isinstance(results["gt_speedup_vs_reference"], float)
+    assert results["eval"]["reference"]["gt_reference"]["identical_maps"]["lidar_x"] is True
 
 
-def test_repeated_training_case_reports_the_median_run(bench, monkeypatch: pytest.MonkeyPatch) -> None:
-    """``--train-runs``: the case is the median run (by overhead), every run listed, failures left out."""
-    import bench_train
-
-    fake = iter(
-        [
-            {"overhead": 1.3, "full": {"median_s": 1.3}, "bare": {"median_s": 1.0}, "tag": "a"},
-            {"error": "RuntimeError: boom\ntraceback"},
-            {"overhead": 1.1, "full": {"median_s": 1.1}, "bare": {"median_s": 1.0}, "tag": "b"},
-            {"overhead": 1.2, "full": {"median_s": 1.2}, "bare": {"median_s": 1.0}, "tag": "c"},
-        ]
-    )
-    monkeypatch.setattr(bench_train.bc, "run_isolated", lambda target, **kwargs: next(fake))
-    case = bench_train.repeated_case(4, model_name="d_dis_p")
+def test_median_run_reports_every_run(bench) -> None:
+    """Repeated cases: the median run (by the key), every run listed, failures left out of the median."""
+    runs = [
+        {"overhead": 1.3, "tag": "a"},
+        {"error": "RuntimeError: boom\ntraceback"},
+        {"overhead": 1.1, "tag": "b"},
+        {"overhead": 1.2, "tag": "c"},
+    ]
+    case = bench.median_run(runs, "overhead")
     assert case["tag"] == "c" and case["overhead"] == 1.2
     assert [r.get("overhead") for r in case["runs"]] == [1.3, None, 1.1, 1.2]
     assert case["runs"][1] == {"error": "RuntimeError: boom"}
-    cases = {"x@1x1b1": {"overhead": 1.5}, "x@1x1b1+v": {"overhead": 1.4}, "x@1x1b10": {"overhead": 1.0}}
-    assert bench_train.best_case(cases, "x@1x1b1") == "x@1x1b1+v"
+    assert bench.median_run([{"error": "x"}], "overhead") == {"error": "x"}
 
 
 def test_scripts_parse_their_options() -> None:
     """Each script's ``--help`` works (argument parsing and imports, in a fresh interpreter)."""
-    for script in ("run_all.py", "bench_nets.py", "bench_train.py", "bench_loader.py", "bench_eval.py"):
+    scripts = [
+        "run_all.py",
+        "bench_nets.py",
+        "bench_train.py",
+        "bench_loader.py",
+        "bench_eval.py",
+        "bench_kitti.py",
+    ]
+    for script in [*scripts, "bench_gpu.py"]:
         proc = subprocess.run(
             [sys.executable, str(BENCH_DIR / script), "--help"], capture_output=True, text=True, timeout=120
         )
         assert proc.returncode == 0, proc.stderr
-        assert "--quick" in proc.stdout
+        assert "--quick" in proc.stdout or "--dry-run" in proc.stdout
 
 
 @pytest.mark.skipif(shutil.which("bash") is None, reason="needs bash")
 def test_gpu_script_is_valid_bash() -> None:
     proc = subprocess.run(["bash", "-n", str(BENCH_DIR / "gpu.sh")], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("bash") is None, reason="needs bash")
+def test_gpu_script_dry_run_on_the_cpu(tiny_dataset: Path, tmp_path: Path) -> None:
+    """``gpu.sh --dry-run`` runs every row, the KITTI-size loader, the projection and the JSON on the CPU
+    (the GPU rows themselves need a GPU), with trainer=gpu's switches read from the composed config."""
+    data = tmp_path / "bench"
+    (data / "synthetic").mkdir(parents=True)
+    (data / "synthetic" / "tiny").symlink_to(tiny_dataset)
+    out = tmp_path / "gpu.json"
+    env = {**os.environ, "UNDEMON_BENCH_DATA": str(data), "PYTHON": sys.executable, "BUDGET": "600"}
+    proc = subprocess.run(
+        ["bash", str(BENCH_DIR / "gpu.sh"), "--dry-run", "--json", str(out)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    sys.path.insert(0, str(BENCH_DIR))
+    import bench_gpu
+
+    results = json.loads(out.read_text())
+    assert results["dry_run"] is True
+    assert list(results["rows"]) == [f"b{batch} {name}" for batch, name in bench_gpu.ROWS]
+    for label, row in results["rows"].items():
+        assert row.get("steps_per_s", 0) > 0, (label, row)
+    assert results["trainer_gpu"]["train_case"] == {
+        "precision": "bf16-mixed",
+        "channels_last": True,
+        "compile_nets": True,
+        "compile_losses": True,
+        "benchmark": True,
+    }
+    assert results["loader"]["samples_per_s"] > 0 and results["loader"]["native_size"] == [375, 1242]
+    assert results["projection"]["row"] == "b4 trainer=gpu" and results["projection"]["hours"] > 0
+    assert "projected wall time of the 240000-iteration paper recipe" in proc.stdout
+    assert "DRY RUN" in proc.stdout

@@ -182,3 +182,11 @@ def test_a_job_without_metrics_is_named_in_a_warning(sweep: Path, capsys: pytest
     (failed / ".hydra" / "config.yaml").write_text("seed: 2\n")
     assert main([str(sweep)]) == 0
     assert f"warning: {failed}: no metrics.json" in capsys.readouterr().err
+
+
+def test_significant_figures_cells() -> None:
+    from undemon.report import format_significant
+
+    cells = [format_significant(v) for v in (2421.3, 0.000842, 1.0, 0.5, 7, None, float("nan"), "x", True)]
+    assert cells == ["2421", "0.000842", "1.00", "0.500", "7", "-", "-", "x", "True"]
+    assert format_significant(-12.345, digits=2) == "-12" and format_significant(0.0) == "0"

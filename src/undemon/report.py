@@ -90,6 +90,21 @@ def format_value(value: object, digits: int = 4) -> str:
     return str(value)
 
 
+def format_significant(value: object, digits: int = 3) -> str:
+    """A table cell for measurements of any magnitude: numbers to ``digits`` significant figures (no
+    exponent; integers as they are), ``-`` for None / NaN / infinity, anything else as text."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return "-" if value is None else str(value)
+    if isinstance(value, int):
+        return str(value)
+    if not math.isfinite(value):
+        return "-"
+    if value == 0:
+        return "0"
+    decimals = max(0, digits - 1 - math.floor(math.log10(abs(value))))
+    return f"{value:.{decimals}f}"
+
+
 def markdown_table(header: Sequence[str], rows: Iterable[Sequence[object]]) -> str:
     """GitHub-flavoured markdown table with columns padded to equal width (readable as plain text too).
 
