@@ -410,6 +410,10 @@ PROTOCOL_MODES: dict[str, str] = {
     "stereo_folder": "stereo_folder",
 }
 DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
+#: DispNet inference backends (:func:`undemon.inference.prepare_dispnet`; ``auto`` picks one per device).
+INFERENCE_BACKENDS: tuple[str, ...] = ("auto", "eager", "jit", "compile", "onnxruntime")
+#: Inference precisions, spelled as Lightning's ``trainer.precision``.
+INFERENCE_PRECISIONS: tuple[str, ...] = ("32-true", "bf16-mixed")
 #: monodepth's fixed KITTI-2015 stereo baseline in metres (the per-image calibrations give 0.532-0.537).
 MD1_STEREO_BASELINE = 0.54
 
@@ -463,7 +467,6 @@ class EvalConfig(MetricsConfig):
     def validate(self, prefix: str = "eval") -> None:
         """Raise :class:`ConfigError` naming the first setting that cannot work."""
         from undemon.eval.metrics import CROPS
-        from undemon.inference import BACKENDS, PRECISIONS
         from undemon.kitti.lidar import GT_SOURCES
 
         if self.gt is not None:
@@ -478,8 +481,8 @@ class EvalConfig(MetricsConfig):
             "crop": CROPS,
             "gt_source": GT_SOURCES,
             "device": DEVICES,
-            "backend": BACKENDS,
-            "precision": PRECISIONS,
+            "backend": INFERENCE_BACKENDS,
+            "precision": INFERENCE_PRECISIONS,
         }
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:

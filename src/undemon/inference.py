@@ -31,14 +31,10 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from undemon.config import DEVICES
+from undemon.config import DEVICES, INFERENCE_BACKENDS, INFERENCE_PRECISIONS
 from undemon.errors import ConfigError, UndemonError
 from undemon.geometry import disp_to_depth
 
-#: Inference backends of :func:`prepare_dispnet` (``auto`` picks one per device).
-BACKENDS: tuple[str, ...] = ("auto", "eager", "jit", "compile", "onnxruntime")
-#: Precisions of :func:`prepare_dispnet`, spelled as Lightning's ``trainer.precision``.
-PRECISIONS: tuple[str, ...] = ("32-true", "bf16-mixed")
 #: The ``auto`` backend on a CPU: the fastest float32 backend in benchmarks/README.md.
 CPU_BACKEND = "jit"
 #: Largest accepted ``|Δ|`` of a prepared DispNet's finest disparity (fraction of the width) against the
@@ -179,8 +175,8 @@ class _Finest(nn.Module):
 
 
 class PreparedDispNet:
-    """A DispNet behind one of :data:`BACKENDS`: ``B,3,h,w`` images -> ``(B,2,h,w,)`` (the finest scale
-    only), float32 on the images' device.
+    """A DispNet behind one of :data:`~undemon.config.INFERENCE_BACKENDS`: ``B,3,h,w`` images ->
+    ``(B,2,h,w,)`` (the finest scale only), float32 on the images' device.
 
     Backends that specialise on the input shape (``jit``, ``compile``) build one runner per image size on
     first use; a smaller batch than the one built (the last batch of a split) is padded up to it with
@@ -215,8 +211,8 @@ class PreparedDispNet:
 def resolve_backend(backend: str, device: torch.device, key: str = "backend") -> str:
     """``auto`` -> :data:`CPU_BACKEND` on a CPU, ``eager`` elsewhere; a CPU-only backend on another
     device is a ConfigError naming ``key``."""
-    if backend not in BACKENDS:
-        raise ConfigError(key, f"expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend not in INFERENCE_BACKENDS:
+        raise ConfigError(key, f"expected one of {', '.join(INFERENCE_BACKENDS)}, got {backend!r}")
     if backend == "auto":
         return CPU_BACKEND if device.type == "cpu" else "eager"
     if backend in ("jit", "onnxruntime") and device.type != "cpu":
@@ -238,8 +234,8 @@ def prepare_dispnet(
         dispnet: a DispNet (moved to ``device`` and, on a CPU, to ``channels_last``; its state dict is
             unchanged).
         device: where it runs.
-        backend: one of :data:`BACKENDS`.
-        precision: one of :data:`PRECISIONS`.
+        backend: one of :data:`INFERENCE_BACKENDS`.
+        precision: one of :data:`INFERENCE_PRECISIONS`.
         size: ``(h, w)`` of the inputs, to build and check the backend now (batch 1); without it the
             backend is built and checked on its first input.
         prefix: prefix of the config keys named in errors (``"eval."`` for ``eval.backend``).
@@ -250,8 +246,10 @@ def prepare_dispnet(
             than :data:`INFERENCE_TOLERANCE` (it is not used).
     """
     name = resolve_backend(backend, device, f"{prefix}backend")
-    if precision not in PRECISIONS:
-        raise ConfigError(f"{prefix}precision", f"expected one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if precision not in INFERENCE_PRECISIONS:
+        raise ConfigError(
+            f"{prefix}precision", f"expected one of {', '.join(INFERENCE_PRECISIONS)}, got {precision!r}"
+        )
     bf16 = precision == "bf16-mixed"
     if bf16 and name == "onnxruntime":
         raise ConfigError(f"{prefix}precision", "the onnxruntime backend runs in 32-true precision only")
