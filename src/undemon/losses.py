@@ -61,6 +61,12 @@ def box_mean3x3(x: Tensor) -> Tensor:
     return (rows[..., :-2, :] + rows[..., 1:-1, :] + rows[..., 2:, :]) * (1.0 / 9.0)
 
 
+def _box_sum3x3(x: Tensor) -> Tensor:
+    """Sum over each 3x3 window (`box_mean3x3` without the 1/9): ``B,C,H,W`` -> ``B,C,H-2,W-2``."""
+    rows = x[..., :, :-2] + x[..., :, 1:-1] + x[..., :, 2:]
+    return rows[..., :-2, :] + rows[..., 1:-1, :] + rows[..., 2:, :]
+
+
 def ssim(x: Tensor, y: Tensor, padding: Literal["valid", "reflect"] = "valid") -> Tensor:
     """SSIM index map with a 3x3 box window (monodepth), not the loss.
 
@@ -81,16 +87,29 @@ def ssim(x: Tensor, y: Tensor, padding: Literal["valid", "reflect"] = "valid") -
     return _ssim_terms(_pad(x, padding), _pad(y, padding))[0]
 
 
-def _ssim_terms(x: Tensor, y: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
-    """SSIM map and its factors: ``(S, μx, μy, A1, A2, B1, B2)`` with ``S = A1·A2 / (B1·B2)``,
-    ``A1 = 2μxμy + C1``, ``A2 = 2σxy + C2``, ``B1 = μx² + μy² + C1``, ``B2 = σx² + σy² + C2``."""
-    mu_x, mu_y = box_mean3x3(x), box_mean3x3(y)
-    mu_xx, mu_yy, mu_xy = mu_x * mu_x, mu_y * mu_y, mu_x * mu_y
-    a1 = 2 * mu_xy + SSIM_C1
-    a2 = 2 * (box_mean3x3(x * y) - mu_xy) + SSIM_C2
-    b1 = mu_xx + mu_yy + SSIM_C1
-    b2 = (box_mean3x3(x * x) - mu_xx) + (box_mean3x3(y * y) - mu_yy) + SSIM_C2
-    return (a1 * a2) / (b1 * b2), mu_x, mu_y, a1, a2, b1, b2
+def _ssim_terms(x: Tensor, y: Tensor) -> tuple[Tensor, ...]:
+    """SSIM map and the window sums its derivative needs: ``(S, Sx, Sy, A1, A2, B1, B2, A1·A2, B1·B2)``.
+
+    Written with the 3x3 window *sums* ``Sx = 9μx``, ``Sy``, ``Sxy = 9E[xy]``, ``Sxx``, ``Syy``, which
+    scales both factors of numerator and denominator by 81 and so leaves ``S`` unchanged:
+    ``S = A1·A2 / (B1·B2)`` with ``A1 = 2SxSy + 81C1``, ``A2 = 2(9Sxy - SxSy) + 81C2``,
+    ``B1 = Sx² + Sy² + 81C1``, ``B2 = (9Sxx - Sx²) + (9Syy - Sy²) + 81C2`` — fewer passes over memory
+    than the mean form (no 1/9 products). The ``A`` and ``B`` factors are built with the same operations
+    in the same order, so identical images give ``S = 1`` exactly."""
+    c1 = x.new_tensor(81 * SSIM_C1)
+    c2 = x.new_tensor(81 * SSIM_C2)
+    s_x, s_y = _box_sum3x3(x), _box_sum3x3(y)
+    p_xy, p_xx, p_yy = s_x * s_y, s_x * s_x, s_y * s_y
+    # -(9·S_ab - S_a·S_b) = -81·σ_ab, one rounding order for all three
+    n_xy = torch.sub(p_xy, _box_sum3x3(x * y), alpha=9.0)
+    n_xx = torch.sub(p_xx, _box_sum3x3(x * x), alpha=9.0)
+    n_yy = torch.sub(p_yy, _box_sum3x3(y * y), alpha=9.0)
+    a1 = torch.add(c1, p_xy, alpha=2.0)
+    b1 = torch.add(c1, p_xx + p_yy)
+    a2 = torch.add(c2, n_xy, alpha=-2.0)
+    b2 = torch.sub(c2, n_xx + n_yy)
+    num, den = a1 * a2, b1 * b2
+    return num / den, s_x, s_y, a1, a2, b1, b2, num, den
 
 
 def appearance_loss(
@@ -124,20 +143,20 @@ def appearance_loss(
     return _AppearanceLoss.apply(target, estimate, mask, alpha, charb_alpha, charb_eps)
 
 
-def _charbonnier_and_slope(x: Tensor, alpha: float, eps: float) -> tuple[Tensor, Tensor]:
-    """``(ρ(x), ρ'(x))`` with ``ρ' = 2α·x·(x² + ε²)^(α-1)``, sharing one power."""
-    q = x * x + eps * eps
-    rho = q**alpha
-    return rho, (2.0 * alpha) * x * rho / q
+def _charbonnier_and_slope(x: Tensor, alpha: float, eps: float, scale: float = 1.0) -> tuple[Tensor, Tensor]:
+    """``(ρ(x), scale·ρ'(x))`` with ``ρ' = 2α·x·(x² + ε²)^(α-1) = 2α·x·ρ(x)/(x² + ε²)``, sharing one power."""
+    q = torch.addcmul(x.new_tensor(eps * eps), x, x)
+    rho = q.pow(alpha)
+    return rho, rho.div(q).mul_(x).mul_(2.0 * alpha * scale)
 
 
-def _box_mean3x3_adjoint(grad: Tensor) -> Tensor:
-    """The adjoint of `box_mean3x3`: ``B,C,h,w`` -> ``B,C,h+2,w+2`` (each input pixel gathers the 1/9
-    of every window it belongs to), i.e. the box mean of the gradient zero-padded by 2."""
-    return box_mean3x3(F.pad(grad, (2, 2, 2, 2)))
+def _box_sum3x3_adjoint(grad: Tensor) -> Tensor:
+    """The adjoint of `_box_sum3x3`: ``B,C,h,w`` -> ``B,C,h+2,w+2`` (each input pixel gathers every window
+    it belongs to), i.e. the window sum of the gradient zero-padded by 2."""
+    return _box_sum3x3(F.pad(grad, (2, 2, 2, 2)))
 
 
-def _weights(mask: Tensor | None, like: Tensor) -> tuple[Tensor | None, Tensor | float]:
+def _weights(mask: Tensor | None, like: Tensor) -> tuple[Tensor | None, float | Tensor]:
     """A mean of ``like`` over the pixels where ``mask`` (``B,1,h,w``, 0/1, broadcast over channels) is
     set: ``(weight, 1 / count)``. The count is clamped to 1 so an all-invalid mask yields 0 (with zero
     gradient), not NaN; without a mask, ``(None, 1 / numel)``."""
@@ -148,19 +167,23 @@ def _weights(mask: Tensor | None, like: Tensor) -> tuple[Tensor | None, Tensor |
     return weight, 1.0 / count.clamp_min(1.0)
 
 
+def _weighted_sum(values: Tensor, weight: Tensor | None) -> Tensor:
+    return values.sum() if weight is None else (values * weight).sum()
+
+
 class _AppearanceLoss(torch.autograd.Function):
     """`appearance_loss` with a hand-written backward.
 
     The composed version leaves autograd ~150 elementwise nodes per call (SSIM's five window means and
     their products, two Charbonnier chains, the masks), each with its own saved tensors and a pass over
-    memory; the training step calls it 16 times. Here the forward runs without a graph and saves only
-    the per-window coefficients of the SSIM derivative, and the backward is a few fused expressions:
-    with ``G = ∂L/∂S`` per window,
+    memory; the training step calls it 16 times. Here the forward runs without a graph (in place where
+    it can) and saves only the per-window coefficients of the SSIM derivative, and the backward is a
+    few fused expressions. With ``G = ∂L/∂S`` per window and the window sums of `_ssim_terms`,
 
-    ``∂L/∂y = Bᵀ[G·(k1·μx + k2·μy)] + 2y·Bᵀ[G·k4] + x·Bᵀ[G·k3]`` (and symmetrically for ``x``), where
-    ``k1 = 2S(1/A1 - 1/A2)``, ``k2 = 2S(1/B2 - 1/B1)``, ``k3 = 2S/A2``, ``k4 = -S/B2`` and ``Bᵀ`` is
-    the adjoint of the 3x3 window mean. Equal to the composed autograd gradient to float rounding
-    (tests/test_losses.py checks both against the composition).
+    ``∂L/∂y = Σᵀ[2GS·(Sx·d1 + Sy·d2)] + 2y·Σᵀ[-9GS/B2] + x·Σᵀ[18GS/A2]`` (symmetrically for ``x``),
+    ``d1 = 1/A1 - 1/A2``, ``d2 = 1/B2 - 1/B1``, ``Σᵀ`` the adjoint of the 3x3 window sum. Equal to the
+    composed autograd gradient to float rounding (tests/test_losses.py checks it against the
+    composition and by finite differences).
     """
 
     @staticmethod
@@ -174,48 +197,52 @@ class _AppearanceLoss(torch.autograd.Function):
         charb_eps: float,
     ) -> Tensor:
         x, y = target, estimate
-        s, mu_x, mu_y, a1, a2, b1, b2 = _ssim_terms(x, y)
-        dssim = (1.0 - s) * 0.5
-        inside = (dssim >= 0.0) & (dssim <= 1.0)  # where clamp passes the gradient, as autograd's
-        rho_s, slope_s = _charbonnier_and_slope(dssim.clamp(0.0, 1.0), charb_alpha, charb_eps)
+        need_x, need_y = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
+        s, s_x, s_y, a1, a2, b1, b2, num, den = _ssim_terms(x, y)
         ssim_mask = None
         if mask is not None:
             # 3x3 min-pool == erosion; as -max_pool(-m) since PyTorch has no min-pool.
             ssim_mask = -F.max_pool2d(-mask.to(x.dtype), kernel_size=3, stride=1)
-        w_s, inv_s = _weights(ssim_mask, rho_s)
+        w_s, inv_s = _weights(ssim_mask, s)
         w_l, inv_l = _weights(mask, x)
-        rho_l, slope_l = _charbonnier_and_slope(x - y, charb_alpha, charb_eps)
-        ssim_term = (rho_s if w_s is None else rho_s * w_s).sum() * inv_s
-        l1_term = (rho_l if w_l is None else rho_l * w_l).sum() * inv_l
-        # dL/dS per window, without the incoming gradient: α · w/N · ρ'(dssim) · ∂dssim/∂S (-1/2).
-        g_s = torch.where(inside, slope_s, 0.0) * (-0.5 * alpha * inv_s)
+
+        dssim = s.mul(-0.5).add_(0.5)
+        clamped = dssim.clamp(0.0, 1.0)
+        # dL/dS per window without the incoming gradient: α·w/N·ρ'(dssim)·(-1/2), zero where the clamp
+        # cut (autograd's clamp passes the gradient on its bounds, as here).
+        rho_s, g = _charbonnier_and_slope(clamped, charb_alpha, charb_eps, scale=-0.5 * alpha)
+        ssim_term = _weighted_sum(rho_s, w_s) * inv_s
+        g = torch.where(clamped == dssim, g, 0.0).mul_(inv_s)
         if w_s is not None:
-            g_s = g_s * w_s
-        g_s_times_s = g_s * s
-        k1 = 2.0 * g_s_times_s * (1.0 / a1 - 1.0 / a2)
-        k2 = 2.0 * g_s_times_s * (1.0 / b2 - 1.0 / b1)
-        k3 = 2.0 * g_s_times_s / a2
-        k4 = -g_s_times_s / b2
-        # dL/dy of the Charbonnier L1 term, without the incoming gradient.
-        g_l = slope_l * (-(1.0 - alpha) * inv_l)
+            g.mul_(w_s)
+        gs = g.mul_(s)  # G·S
+        d1 = (a2 - a1).div_(num)  # 1/A1 - 1/A2
+        d2 = (b1 - b2).div_(den)  # 1/B2 - 1/B1
+        k_xy = gs.div(a2).mul_(18.0)
+        k_sq = gs.div(b2).mul_(-9.0)
+        k_y = torch.addcmul(s_x * d1, s_y, d2).mul_(gs).mul_(2.0) if need_y else None
+        k_x = torch.addcmul(s_y * d1, s_x, d2).mul_(gs).mul_(2.0) if need_x else None
+
+        rho_l, g_l = _charbonnier_and_slope(x - y, charb_alpha, charb_eps, scale=-(1.0 - alpha))
+        l1_term = _weighted_sum(rho_l, w_l) * inv_l
+        g_l.mul_(inv_l)  # dL/dy of the L1 term without the incoming gradient
         if w_l is not None:
-            g_l = g_l * w_l
-        ctx.save_for_backward(x, y, mu_x, mu_y, k1, k2, k3, k4, g_l)
+            g_l.mul_(w_l)
+        ctx.save_for_backward(x, y, k_x, k_y, k_xy, k_sq, g_l)
         return alpha * ssim_term + (1.0 - alpha) * l1_term
 
     @staticmethod
     def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
-        x, y, mu_x, mu_y, k1, k2, k3, k4, g_l = ctx.saved_tensors
-        need_x, need_y = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
+        x, y, k_x, k_y, k_xy, k_sq, g_l = ctx.saved_tensors
+        adj_xy = _box_sum3x3_adjoint(k_xy)
+        adj_sq = _box_sum3x3_adjoint(k_sq)
         grad_x = grad_y = None
-        adj_xy = _box_mean3x3_adjoint(k3)
-        adj_sq = _box_mean3x3_adjoint(k4)
-        if need_y:
-            grad_y = _box_mean3x3_adjoint(k1 * mu_x + k2 * mu_y) + 2.0 * y * adj_sq + x * adj_xy + g_l
-            grad_y = grad_y * grad
-        if need_x:
-            grad_x = _box_mean3x3_adjoint(k1 * mu_y + k2 * mu_x) + 2.0 * x * adj_sq + y * adj_xy - g_l
-            grad_x = grad_x * grad
+        if k_y is not None:
+            grad_y = _box_sum3x3_adjoint(k_y).addcmul_(y, adj_sq, value=2.0).addcmul_(x, adj_xy)
+            grad_y = grad_y.add_(g_l).mul_(grad)
+        if k_x is not None:
+            grad_x = _box_sum3x3_adjoint(k_x).addcmul_(x, adj_sq, value=2.0).addcmul_(y, adj_xy)
+            grad_x = grad_x.sub_(g_l).mul_(grad)
         return grad_x, grad_y, None, None, None, None
 
 
