@@ -4,7 +4,7 @@ the inference backend, and disparity -> metric depth. One implementation for val
 
 Backends (:func:`prepare_dispnet`; ``eval.backend`` / ``predict.py backend=``) run the same weights with
 less overhead; every one is checked against the plain network when it is built and refused if its
-finest disparity differs by more than :data:`INFERENCE_TOLERANCE`:
+finest disparity on the batch it is built on differs by more than :data:`INFERENCE_TOLERANCE`:
 
 * ``eager``: the module as it is, with NHWC (``channels_last``) activations on the CPU, where oneDNN's
   convolutions are faster in that layout;
@@ -236,8 +236,8 @@ def prepare_dispnet(
         device: where it runs.
         backend: one of :data:`INFERENCE_BACKENDS`.
         precision: one of :data:`INFERENCE_PRECISIONS`.
-        size: ``(h, w)`` of the inputs, to build and check the backend now (batch 1); without it the
-            backend is built and checked on its first input.
+        size: ``(h, w)`` of the inputs, to build and check the backend now (batch 1, random images);
+            without it the backend is built and checked on its first input.
         prefix: prefix of the config keys named in errors (``"eval."`` for ``eval.backend``).
 
     Raises:
@@ -276,11 +276,11 @@ def prepare_dispnet(
 def _check(
     dispnet: nn.Module, runner: Callable[[Tensor], Tensor], images: Tensor, name: str, precision: str
 ) -> None:
-    """Refuse a backend whose output differs from the plain network by more than the tolerance."""
-    probe = torch.rand(images.shape, generator=torch.Generator().manual_seed(0)).to(images.device)
+    """Refuse a backend whose output on ``images`` (the batch it was built on: real data, not noise)
+    differs from the plain network's by more than the tolerance."""
     with torch.inference_mode():
-        reference = dispnet(probe.contiguous())[0].float()
-        diff = float((runner(probe) - reference).abs().max())
+        reference = dispnet(images.contiguous())[0].float()
+        diff = float((runner(images) - reference).abs().max())
     if not diff <= INFERENCE_TOLERANCE:
         raise UndemonError(
             f"the {name} backend ({precision}) differs from the plain DispNet by {diff:.3g} "
