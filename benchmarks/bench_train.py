@@ -337,8 +337,14 @@ def loss_case(
     height: int, width: int, batch: int, repeats: int, threads: int | None = None
 ) -> dict[str, Any]:
     """Forward + backward of each loss function / warp of ``compute_losses`` at its scale-0 shapes (a
-    spawned child runs this), with how often one ``d_dis_p`` step calls it at scale 0 (each call at
-    scale ``s`` costs about ``4^-s`` of it, so a term over the 4 scales costs ~1.33 scale-0 calls)."""
+    spawned child runs this), with how many such calls one ``d_dis_p`` step makes in scale-0 units.
+
+    Shapes are those of the stacked stereo views (``2B``); a term over the 4 scales costs about
+    ``1 + 1/4 + 1/16 + 1/64 ≈ 1.33`` scale-0 calls. Per step: L2ap one unmasked appearance call, L1ap
+    (out-of-view mask) and L3ap (two sources of ``B``) two masked ones, one smoothness, one left-right
+    consistency, one stereo warp, one inverse warp of the ``B·2`` sources, two image pyramids (targets,
+    sources; all levels in one call).
+    """
     import torch
 
     from undemon.geometry import image_pyramid, in_view_mask, inverse_warp, pose_vec_to_mat, warp_horizontal
@@ -347,32 +353,36 @@ def loss_case(
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(0)
-    n, b, s = 2 * batch, batch, 2  # stacked stereo views; 2 temporal sources
+    n, b = 2 * batch, batch
     images = torch.rand(n, 3, height, width)
     estimate = (images + 0.1 * torch.randn_like(images)).clamp(0, 1).requires_grad_()
     disp = (0.02 + 0.05 * torch.rand(n, 1, height, width)).requires_grad_()
     mask = in_view_mask(-disp.detach())
     k = torch.tensor([[0.58 * width, 0.0, width / 2], [0.0, 1.92 * height, height / 2], [0.0, 0.0, 1.0]])
-    pose = pose_vec_to_mat(0.01 * torch.randn(b * s, 6))
-    depth = (10 + 20 * torch.rand(b * s, 1, height, width)).requires_grad_()
-    src = images[: b * s].clone().requires_grad_()
+    pose = pose_vec_to_mat(0.01 * torch.randn(n, 6))
+    depth = (10 + 20 * torch.rand(n, 1, height, width)).requires_grad_()
+    scales = 1 + 1 / 4 + 1 / 16 + 1 / 64
 
     def backward(out: Any) -> None:
         (out if out.dim() == 0 else out.mean()).backward()
 
-    cases: dict[str, tuple[Any, int]] = {
-        "appearance_loss": (lambda: backward(appearance_loss(images, estimate)), 4),  # L2ap + L3ap (B·2)
-        "appearance_loss (masked)": (lambda: backward(appearance_loss(images, estimate, mask=mask)), 2),
-        "smoothness_loss": (lambda: backward(smoothness_loss(disp, images)), 2),
-        "lr_consistency_loss": (lambda: backward(lr_consistency_loss(disp[:b], disp[b:])), 1),
-        "warp_horizontal": (lambda: backward(warp_horizontal(images, -disp)), 2),
-        "inverse_warp": (lambda: backward(inverse_warp(src, depth, pose, k.expand(b * s, 3, 3))[0]), 1),
-        "image_pyramid (no grad)": (lambda: image_pyramid(images, 4), 1),
+    cases: dict[str, tuple[Any, float]] = {
+        "appearance_loss": (lambda: backward(appearance_loss(images, estimate)), scales),
+        "appearance_loss (masked)": (
+            lambda: backward(appearance_loss(images, estimate, mask=mask)),
+            2 * scales,
+        ),
+        "smoothness_loss": (lambda: backward(smoothness_loss(disp, images)), scales),
+        "lr_consistency_loss": (lambda: backward(lr_consistency_loss(disp[:b], disp[b:])), scales),
+        "warp_horizontal": (lambda: backward(warp_horizontal(images, -disp)), scales),
+        # As in L3ap: the gradient flows into the depth (the sources are images).
+        "inverse_warp": (lambda: backward(inverse_warp(images, depth, pose, k.expand(n, 3, 3))[0]), scales),
+        "image_pyramid (no grad)": (lambda: image_pyramid(images, 4), 2.0),
     }
     out: dict[str, Any] = {"size": [height, width], "batch": batch, "functions": {}}
     for name, (fn, calls) in cases.items():
         timing = bc.time_calls(fn, repeats=repeats, warmup=1)
-        out["functions"][name] = {**timing.summary(), "scale0_calls_per_step": calls}
+        out["functions"][name] = {**timing.summary(), "calls_per_step": calls}
     return out
 
 
@@ -510,13 +520,13 @@ def tables(result: dict[str, Any]) -> list[bc.Table]:
         out.append(
             bc.Table(
                 f"Loss functions at scale 0, {key} (forward + backward, median)",
-                ["function", "ms", "scale-0 calls per d_dis_p step", "ms per step (x 1.33 for 4 scales)"],
+                ["function", "ms", "scale-0 calls per d_dis_p step", "ms per step"],
                 [
                     [
                         name,
                         f["median_s"] * 1e3,
-                        f["scale0_calls_per_step"],
-                        f["median_s"] * 1e3 * f["scale0_calls_per_step"] * 4 / 3,
+                        f["calls_per_step"],
+                        f["median_s"] * 1e3 * f["calls_per_step"],
                     ]
                     for name, f in part["functions"].items()
                 ],
