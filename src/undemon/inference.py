@@ -11,7 +11,7 @@ finest disparity on the batch it is built on differs by more than :data:`INFEREN
 * ``jit``: traced, frozen and ``torch.jit.optimize_for_inference``-d: oneDNN convolutions with their
   weights reordered once and ReLU fused (CPU; one trace per input shape);
 * ``compile``: ``torch.compile`` with inductor's ``freezing`` (weights constant-folded and prepacked;
-  compilation takes tens of seconds once per input shape);
+  compiled once per input shape, on the first call);
 * ``onnxruntime``: exported to ONNX in memory and run by ONNX Runtime's CPU provider (CPU, ``32-true``).
 
 ``auto`` is :data:`CPU_BACKEND` on a CPU (the fastest one measured, benchmarks/README.md) and ``eager``

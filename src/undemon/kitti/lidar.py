@@ -107,7 +107,7 @@ def generate_depth_map(
     height, width = image_shape
 
     points = load_velodyne(velo_path)
-    points = np.compress(points[:, 0] >= 0, points, axis=0)  # ~5x faster than boolean row indexing
+    points = np.compress(points[:, 0] >= 0, points, axis=0)  # one pass; boolean row indexing is slow
     x, y, z = (points[:, i].astype(np.float64) for i in range(3))
     (a, b, c, d), (e, f, g, h), (i, j, k, m) = matrix.tolist()
     w = i * x + j * y + k * z + m
