@@ -12,8 +12,7 @@ backends against each dtype's matmul peak), ``train`` (full step vs bare nets, l
 GT + metrics), ``kitti`` (decode and loader workers at KITTI's 375x1242, the KITTI-shaped world,
 eval.py over all 697 Eigen lines). ``--only`` merges the new sections into the existing results file,
 so topics can be re-measured one at a time; the headline keys are recomputed from whatever sections the
-file holds. ``bench_seconds`` is the wall time of a run of the :data:`BUDGET_TOPICS` (data generation
-included); ``kitti`` runs after them and is not counted.
+file holds. ``bench_seconds`` is the wall time of a run of every topic (data generation included).
 """
 
 from __future__ import annotations
@@ -37,8 +36,6 @@ TOPICS: dict[str, str] = {
     "eval": "bench_eval",
     "kitti": "bench_kitti",
 }
-#: The topics ``bench_seconds`` times (issue #18); ``kitti`` (issue #15) alone took 23 min (load 9-10).
-BUDGET_TOPICS = ("nets", "train", "loader", "eval")
 #: Seconds a run of every topic may take (``--quick``: the second figure).
 BENCH_BUDGET_S, QUICK_BUDGET_S = 900.0, 120.0
 #: (key, target, direction, issue): the figure must be >= target ("min") or <= target ("max").
@@ -189,7 +186,7 @@ def main(argv: list[str] | None = None) -> None:
         results["commands"][topic] = bc.command_line()
         results.update(headline(results))
         bc.show(module(topic).tables(section))
-        if topic == BUDGET_TOPICS[-1] and set(BUDGET_TOPICS) <= set(topics):
+        if topic == list(TOPICS)[-1] and set(TOPICS) <= set(topics):
             results["bench_seconds"] = time.perf_counter() - started
             results["commands"]["bench_seconds"] = bc.command_line()
             results.update(headline(results))

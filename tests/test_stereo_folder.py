@@ -229,7 +229,9 @@ def test_gt_fed_back_through_the_stereo_folder_evaluation(tmp_path: Path) -> Non
     truth = [gt, (gt * 2).astype(np.uint8).astype(np.float32)]
     oracle = DisparityOracle(torch.stack([torch.from_numpy(t) / NATIVE[1] for t in truth]))
     out = tmp_path / "out"
-    report = evaluate(oracle, root, None, EvalConfig(protocol="stereo_folder"), out, size=NATIVE)
+    # Stateful, so behind the plain eager backend (called once per batch).
+    settings = EvalConfig(protocol="stereo_folder", backend="eager")
+    report = evaluate(oracle, root, None, settings, out, size=NATIVE)
     assert report["metrics"]["epe"] == pytest.approx(0.0, abs=1e-5)
     assert report["metrics"]["bad1"] == 0.0 and report["metrics"]["d1_all"] == 0.0
     assert report["counts"] == {"num_images": 2, "num_skipped": 0, "num_without_gt": 1}
@@ -249,7 +251,7 @@ def test_gt_fed_back_through_the_stereo_folder_evaluation(tmp_path: Path) -> Non
 
     # A prediction 4 px too large everywhere: every valid pixel is bad-3, and D1-bad (GT < 80 px).
     shifted = DisparityOracle(torch.stack([torch.from_numpy(t + 4.0) / NATIVE[1] for t in truth]))
-    report = evaluate(shifted, root, None, EvalConfig(protocol="stereo_folder"), tmp_path / "o2", size=NATIVE)
+    report = evaluate(shifted, root, None, settings, tmp_path / "o2", size=NATIVE)
     assert report["metrics"]["epe"] == pytest.approx(4.0, rel=1e-5)
     assert report["metrics"]["bad3"] == pytest.approx(100.0)
     assert report["metrics"]["d1_all"] == pytest.approx(100.0)
