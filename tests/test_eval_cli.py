@@ -438,7 +438,7 @@ def test_eval_cli_refuses_a_protocol_for_other_data(
     assert done.returncode == 1, done.stderr
     assert done.stderr.strip() == (
         "error: config key 'data.mode': eval.protocol=odometry reads odometry data, "
-        "but data.mode=kitti_stereo"
+        "but data.mode=kitti_stereo (eval=kitti_stereo evaluates that)"
     )
     assert "Traceback" not in done.stdout + done.stderr
     assert not any((out / name).exists() for name in (*OUR_FILES, "per_snippet.csv"))
