@@ -9,11 +9,10 @@ The learning runs are the default recipe (``conf/experiment/synthetic.yaml``: ba
 ``default`` world, camera-depth GT) at 32x64 instead of 64x128 (3x cheaper per step, and it learns at
 least as fast per step: val abs rel 0.172 vs 0.209 after 200 steps, seed 0) for the first 200 of its
 400 steps (``model.optim.total_steps=400``: the full run's lr schedule, first halved at step 240), in
-fp32 so that the result does not depend on the CPU's bf16 support. Measured (``docs/results.md``),
-test abs rel / train-set mean, seeds 0 / 1 / 2: d 0.734 / 1.511 / 0.757, d_dis 0.668 / 1.471 / 0.739,
-d_dis_p 0.743 / 1.446 / 0.902. Seed 1 stalls at val abs rel ~0.38 for all three (at 64x128 too): the
-recipe does not learn from every seed in 200 steps, so the test uses seed 0, deterministic on the CPU,
-with RATIO_MAX 0.85 leaving 0.11 over the worst model.
+fp32 so that the result does not depend on the CPU's bf16 support. Measured (``docs/results.md`` §7.1),
+test abs rel / train-set mean, seed 0: d 0.672, d_dis 0.663, d_dis_p 0.750. Seed 1 stalls at val abs
+rel ~0.38 for all three (at 64x128 too): the recipe does not learn from every seed in 200 steps, so the
+test uses seed 0, deterministic on the CPU, with RATIO_MAX 0.85 leaving 0.10 over the worst model.
 
 The bf16 comparison runs the recipe itself (64x128, d_dis_p): at 32x64 PoseNet's last convolution sees
 a 1x1 map, where oneDNN's bf16 weight gradient comes out non-finite (a torch 2.13 CPU kernel issue,
@@ -39,7 +38,8 @@ STEPS = 200
 #: test abs rel / train-set-mean abs rel must be at most this.
 RATIO_MAX = 0.85
 #: bf16-mixed vs fp32, d_dis_p at the recipe's 64x128 after BF16_STEPS steps: |val abs rel difference| /
-#: fp32 val abs rel at most this (measured, seeds 0 / 1 / 2: 0.090 / 0.030 / 0.029).
+#: fp32 val abs rel at most this (measured: 0.061, seed 0; 0.090 / 0.030 / 0.029 for seeds 0 / 1 / 2 before
+#: the paper's L3ap became the recipe's).
 BF16_STEPS = 60
 BF16_TOLERANCE = 0.20
 NATIVE_BF16 = cpu_precision() == "bf16-mixed"

@@ -35,8 +35,9 @@ from undemon.config import DEVICES, INFERENCE_BACKENDS, INFERENCE_PRECISIONS
 from undemon.errors import ConfigError, UndemonError
 from undemon.geometry import disp_to_depth
 
-#: The ``auto`` backend on a CPU: the fastest float32 backend in benchmarks/README.md.
-CPU_BACKEND = "jit"
+#: The ``auto`` backend on a CPU: the fastest float32 one end to end in benchmarks/README.md (``compile``
+#: is faster per batch, but its build costs more than it saves over the Eigen split; ``jit`` is slower).
+CPU_BACKEND = "eager"
 #: Largest accepted ``|Δ|`` of a prepared DispNet's finest disparity (fraction of the width) against the
 #: plain network, checked when it is built.
 INFERENCE_TOLERANCE = 1e-3
