@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from oracles import ORACLE, DisparityOracle
 from PIL import Image
 from torch import Tensor, nn
 
@@ -31,25 +32,6 @@ from undemon.report import comparison_table
 # 128 x 384 a mild one.
 MODEL_SIZE = (64, 192)
 MILD_SIZE = (128, 384)
-
-
-class DisparityOracle(nn.Module):
-    """A "DispNet" that returns given disparities ``[N, H, W]`` in call order (the loader keeps split
-    order), as the finest scale with left = right channel. Stateful, so it runs behind the plain
-    ``eager`` backend (``ORACLE``), which calls it once per batch."""
-
-    def __init__(self, disparities: Tensor) -> None:
-        super().__init__()
-        self.disparities = disparities
-        self.served = 0
-
-    def forward(self, x: Tensor) -> tuple[Tensor]:
-        batch = self.disparities[self.served : self.served + x.shape[0]]
-        self.served += x.shape[0]
-        return (torch.stack([batch, batch], dim=1),)
-
-
-ORACLE = "eager"
 
 
 class PoseOracle(nn.Module):

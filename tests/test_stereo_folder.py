@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from oracles import ORACLE, DisparityOracle
 from PIL import Image
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-from torch import Tensor, nn
 
 from undemon.config import EvalConfig
 from undemon.data.stereo_folder import StereoFolderDataset, read_disparity, read_pfm, write_pfm
@@ -203,20 +203,6 @@ def test_disparity_metrics_average_images_and_skip_empty_ones() -> None:
 # --------------------------------------------------------------------------------------------------
 
 
-class DisparityOracle(nn.Module):
-    """A "DispNet" returning given disparities (fraction of width) in call order."""
-
-    def __init__(self, disparities: Tensor) -> None:
-        super().__init__()
-        self.disparities = disparities
-        self.served = 0
-
-    def forward(self, x: Tensor) -> tuple[Tensor]:
-        batch = self.disparities[self.served : self.served + x.shape[0]]
-        self.served += x.shape[0]
-        return (torch.stack([batch, batch], dim=1),)
-
-
 def test_gt_fed_back_through_the_stereo_folder_evaluation(tmp_path: Path) -> None:
     gt = ramp()
     gt[0, :4] = 0.0  # unknown
@@ -229,8 +215,7 @@ def test_gt_fed_back_through_the_stereo_folder_evaluation(tmp_path: Path) -> Non
     truth = [gt, (gt * 2).astype(np.uint8).astype(np.float32)]
     oracle = DisparityOracle(torch.stack([torch.from_numpy(t) / NATIVE[1] for t in truth]))
     out = tmp_path / "out"
-    # Stateful, so behind the plain eager backend (called once per batch).
-    settings = EvalConfig(protocol="stereo_folder", backend="eager")
+    settings = EvalConfig(protocol="stereo_folder", backend=ORACLE)
     report = evaluate(oracle, root, None, settings, out, size=NATIVE)
     assert report["metrics"]["epe"] == pytest.approx(0.0, abs=1e-5)
     assert report["metrics"]["bad1"] == 0.0 and report["metrics"]["d1_all"] == 0.0
