@@ -62,7 +62,7 @@ def synthetic_root(preset: str, seed: int = 0) -> Path:
     """The benchmark world of ``preset`` (generated on first use; later calls return it at once)."""
     if preset in WORLD_OVERRIDES:
         return WORLD_OVERRIDES[preset]
-    from undemon.data.synthetic import generate
+    from undemon.synth.writer import generate
 
     return Path(generate(DATA_DIR / "synthetic" / preset, preset=preset, seed=seed))
 
@@ -137,18 +137,18 @@ def write_kitti_size_tree(
     import torch
     import torch.nn.functional as F
 
-    from undemon.data import synthetic as syn
     from undemon.kitti.calib import write_calib_file
     from undemon.kitti.files import write_rgb_png, write_velodyne
     from undemon.kitti.layout import RawLayout
     from undemon.kitti.splits import write_split_file
+    from undemon.synth.rig import cam_to_cam_entries, make_rig, velo_to_cam_entries
 
-    rig = syn.make_rig(*KITTI_SIZE)
+    rig = make_rig(*KITTI_SIZE)
     date = "2011_09_26"
     drive = f"{date}/{date}_drive_0001_sync"
     raw = RawLayout(root / "raw")
-    write_calib_file(raw.cam_to_cam(date), syn.cam_to_cam_entries(rig), durable=False)
-    write_calib_file(raw.velo_to_cam(date), syn.velo_to_cam_entries(rig), durable=False)
+    write_calib_file(raw.cam_to_cam(date), cam_to_cam_entries(rig), durable=False)
+    write_calib_file(raw.velo_to_cam(date), velo_to_cam_entries(rig), durable=False)
     rng = np.random.default_rng(seed)
     for frame in range(frames):
         if points:

@@ -227,9 +227,9 @@ def eval_case(
 
 def kitti_scale_case(frames: int = 12, passes: int = 2) -> dict[str, Any]:
     """Per-frame GT + evaluation cost at real KITTI's scan and image size, scaled to 697 frames."""
-    from undemon.data import synthetic as syn
+    from undemon.synth.rig import make_rig
 
-    rig = syn.make_rig(375, 1242)
+    rig = make_rig(375, 1242)
     focal, baseline = float(rig.P_rect(2)[0, 0]), float(rig.baseline)
     with tempfile.TemporaryDirectory(prefix="undemon-bench-kitti-") as tmp:
         raw, split = bc.write_kitti_size_tree(Path(tmp), frames)

@@ -14,7 +14,7 @@ What is measured (``kitti`` section of ``benchmarks/results.json``):
   256x512 for ``num_frames`` 1, 2 and 3, in one process = one worker: ``samples_per_s_per_worker``.
 * ``workers_needed``: ``ceil(step_rate · batch / samples_per_s_per_worker)`` for a ``d_dis_p`` step at
   256x512, batch 4, at ``--gpu-its`` iterations/s (default 20, a current-GPU rate).
-* ``world``: :func:`undemon.data.synthetic.generate_kitti` time per stereo frame (both views at the
+* ``world``: :func:`undemon.synth.writer.generate_kitti` time per stereo frame (both views at the
   date's native size, PNG or JPEG, Velodyne scan) at ``render_scale`` 1 and 0.2, and the estimate for
   the 697 Eigen frames.
 * ``eigen_697`` (not with ``--quick``): a KITTI-shaped world holding the whole Eigen test list (697
@@ -50,7 +50,8 @@ GPU_ITS = 20.0
 def _world(
     root: Path, splits: tuple[str, ...], image_ext: str, workers: int = 1, **kwargs: Any
 ) -> dict[str, Any]:
-    from undemon.data.synthetic import KittiWorldSpec, generate_kitti
+    from undemon.synth.planner import KittiWorldSpec
+    from undemon.synth.writer import generate_kitti
 
     return generate_kitti(root, KittiWorldSpec(splits=splits, image_ext=image_ext, **kwargs), workers=workers)
 

@@ -43,7 +43,7 @@ def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     Tests must treat it as read-only; copy it (see `tiny_dataset_copy`) before corrupting files.
     """
-    from undemon.data.synthetic import generate
+    from undemon.synth.writer import generate
 
     root = tmp_path_factory.mktemp("synthetic") / "tiny"
     generate(root, preset="tiny", seed=0)
@@ -72,10 +72,11 @@ KITTI_WORLD_SPLITS = (
 
 @pytest.fixture(scope="session")
 def kitti_world(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A KITTI-shaped world (undemon.data.synthetic.generate_kitti) covering the first drive of each
+    """A KITTI-shaped world (undemon.synth.writer.generate_kitti) covering the first drive of each
     shipped list, 2 frames per drive (the drive's first and last listed frames for raw lists: drive ends),
     3 odometry frames, 2 KITTI 2015 images; native sizes, rendered at 1/5 of them for speed. Read-only."""
-    from undemon.data.synthetic import KittiWorldSpec, generate_kitti
+    from undemon.synth.planner import KittiWorldSpec
+    from undemon.synth.writer import generate_kitti
 
     root = tmp_path_factory.mktemp("kitti") / "world"
     spec = KittiWorldSpec(splits=KITTI_WORLD_SPLITS, drives=1, frames_per_drive=2, render_scale=0.2)

@@ -111,7 +111,7 @@ def test_gt_disparity_through_the_eigen_evaluation(tiny_dataset: Path, tmp_path:
 
 @pytest.fixture(scope="module")
 def tiny_hd_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from undemon.data.synthetic import generate
+    from undemon.synth.writer import generate
 
     return generate(tmp_path_factory.mktemp("synthetic") / "tiny_hd", preset="tiny_hd", seed=0)
 

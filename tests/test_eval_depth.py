@@ -272,12 +272,12 @@ def test_velodyne_image_shape_override(tmp_path: Path) -> None:
 def _kitti_size_scans(date: Path, scans: int, seed: int, cx_shift: float = 0.0) -> list[Path]:
     """A 375x1242 KITTI-like calibration in ``date`` and ``scans`` random 120k-point scans (360°, 3-80 m,
     plus points between the LiDAR and the camera plane, which project mirrored, and points at x = 0)."""
-    from undemon.data import synthetic as syn
     from undemon.kitti.calib import write_calib_file
     from undemon.kitti.files import write_velodyne
+    from undemon.synth.rig import cam_to_cam_entries, make_rig, velo_to_cam_entries
 
-    rig = syn.make_rig(375, 1242)
-    entries = syn.cam_to_cam_entries(rig)
+    rig = make_rig(375, 1242)
+    entries = cam_to_cam_entries(rig)
     if cx_shift:
         entries = [
             (k, " ".join(str(float(x) + (cx_shift if i == 2 else 0.0)) for i, x in enumerate(v.split())))
@@ -286,7 +286,7 @@ def _kitti_size_scans(date: Path, scans: int, seed: int, cx_shift: float = 0.0) 
             for k, v in entries
         ]
     write_calib_file(date / "calib_cam_to_cam.txt", entries)
-    write_calib_file(date / "calib_velo_to_cam.txt", syn.velo_to_cam_entries(rig))
+    write_calib_file(date / "calib_velo_to_cam.txt", velo_to_cam_entries(rig))
     rng = np.random.default_rng(seed)
     paths = []
     for i in range(scans):

@@ -14,13 +14,17 @@ import torch
 
 from undemon.cli.kitti import archives_text
 from undemon.cli.kitti import main as kitti_main
-from undemon.data import synthetic
 from undemon.data.datamodule import KittiDataModule
 from undemon.kitti.calib import load_odometry_calib, load_raw_calib
 from undemon.kitti.files import read_image_size, read_poses
 from undemon.kitti.layout import RawLayout
 from undemon.kitti.lidar import generate_depth_map
 from undemon.kitti.splits import parse_split_file, shipped_split
+from undemon.synth.drives import kitti_drive_world
+from undemon.synth.planner import KittiWorldSpec
+from undemon.synth.renderer import render_frame
+from undemon.synth.rig import KITTI_DATES, kitti_rig
+from undemon.synth.writer import generate_kitti
 
 REPO = Path(__file__).resolve().parents[1]
 TRAIN_LIST = "eigen_full/train_files.txt"
@@ -57,7 +61,7 @@ def test_native_sizes_and_calibrations_are_kitti_like(kitti_world: Path) -> None
     assert dates  # the covered drives' dates
     for date in dates:
         calib = load_raw_calib(raw.date_dir(date))
-        camera = synthetic.KITTI_DATES[date]
+        camera = KITTI_DATES[date]
         assert calib.image_size == (camera.height, camera.width)
         assert calib.focal == pytest.approx(camera.fx)
         assert 707 <= calib.focal <= 722 and 0.529 < calib.baseline < 0.539
@@ -68,10 +72,10 @@ def test_native_sizes_and_calibrations_are_kitti_like(kitti_world: Path) -> None
             for image in (drive / "image_02/data").iterdir():
                 assert read_image_size(image) == calib.image_size
     odometry = load_odometry_calib(kitti_world / "odometry/sequences/09")
-    assert odometry.focal == pytest.approx(synthetic.KITTI_DATES["2011_09_30"].fx)
+    assert odometry.focal == pytest.approx(KITTI_DATES["2011_09_30"].fx)
     assert len(read_poses(kitti_world / "odometry/poses/09.txt")) == 1591  # the real sequence's length
     sizes = {read_image_size(p) for p in (kitti_world / "kitti_stereo/training/image_2").iterdir()}
-    assert sizes <= {(c.height, c.width) for c in synthetic.KITTI_DATES.values()}
+    assert sizes <= {(c.height, c.width) for c in KITTI_DATES.values()}
 
 
 def test_drive_ends_have_no_file_beyond_them(kitti_world: Path) -> None:
@@ -90,9 +94,9 @@ def test_lidar_ground_truth_matches_the_rendered_depth(kitti_world: Path) -> Non
     folder = "2011_10_03/2011_10_03_drive_0034_sync"
     raw = RawLayout(kitti_world / "raw")
     length = manifest(kitti_world)["drive_lengths"][f"raw:{folder}"]
-    world, poses = synthetic.kitti_drive_world(0, "raw", folder, length)
-    rig = synthetic.kitti_rig("2011_10_03")
-    _, depth = synthetic.render_frame(world, poses[0] @ rig.cam_to_cam0(2), rig)
+    world, poses = kitti_drive_world(0, "raw", folder, length)
+    rig = kitti_rig("2011_10_03")
+    _, depth = render_frame(world, poses[0] @ rig.cam_to_cam0(2), rig)
     gt = generate_depth_map(raw.date_dir("2011_10_03"), raw.velodyne(folder, 0), vel_depth=False)
     valid = (gt > 0) & np.isfinite(depth)
     assert valid.sum() > 5000
@@ -145,11 +149,11 @@ def test_the_datamodule_reads_the_filtered_shipped_lists(
 
 
 def test_jpeg_worlds_are_read_with_image_ext_jpg(tmp_path: Path) -> None:
-    spec = synthetic.KittiWorldSpec(
+    spec = KittiWorldSpec(
         splits=("pkg://eigen/test_files.txt",), drives=1, frames_per_drive=1, neighbours=False,
         image_ext="jpg", render_scale=0.1,
     )  # fmt: skip
-    synthetic.generate_kitti(tmp_path / "w", spec)
+    generate_kitti(tmp_path / "w", spec)
     images = sorted((tmp_path / "w/raw/2011_09_26/2011_09_26_drive_0002_sync/image_02/data").iterdir())
     assert [p.name for p in images] == ["0000000000.jpg"]
     dm = KittiDataModule(
@@ -168,9 +172,9 @@ def test_jpeg_worlds_are_read_with_image_ext_jpg(tmp_path: Path) -> None:
     assert kitti_main(["check", "--root", str(tmp_path / "w/raw"), "--test", "splits/eigen/test_files.txt",
                        "--image-ext", "png"]) == 1  # fmt: skip
     # A second generate with the same spec is a no-op; another spec is refused.
-    assert synthetic.generate_kitti(tmp_path / "w", spec)["spec"]["image_ext"] == "jpg"
+    assert generate_kitti(tmp_path / "w", spec)["spec"]["image_ext"] == "jpg"
     with pytest.raises(Exception, match="holds another world"):
-        synthetic.generate_kitti(tmp_path / "w", synthetic.KittiWorldSpec(splits=spec.splits))
+        generate_kitti(tmp_path / "w", KittiWorldSpec(splits=spec.splits))
 
 
 def _check(world: Path, capsys: pytest.CaptureFixture) -> tuple[int, str]:

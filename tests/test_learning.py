@@ -77,7 +77,7 @@ def _recipe(world: Path, run_dir: Path, model: str, precision: str, seed: int, s
 def learning_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[dict, str]]:
     """``{name: (metrics.json, console output)}`` of the runs, trained side by side: the three ablations
     (``d``, ``d_dis``, ``d_dis_p``), and ``fp32`` / ``bf16`` (the recipe, where the CPU has native bf16)."""
-    from undemon.data.synthetic import generate
+    from undemon.synth.writer import generate
 
     base = tmp_path_factory.mktemp("learning")
     world = generate(base / "world", preset="default", seed=0)

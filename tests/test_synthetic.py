@@ -16,11 +16,15 @@ import pytest
 from PIL import Image
 
 from undemon.cli.synth import main as synth_main
-from undemon.data import synthetic
-from undemon.data.synthetic import generate, load_rig, render_frame, sequence_world
-from undemon.data.synthetic_world import Boxes, Road, World
 from undemon.errors import DataError
 from undemon.kitti.files import write_uint16_png
+from undemon.synth import writer
+from undemon.synth.drives import sequence_world
+from undemon.synth.planner import PRESETS
+from undemon.synth.renderer import render_frame
+from undemon.synth.rig import Rig, make_rig
+from undemon.synth.scene import Boxes, Road, World
+from undemon.synth.writer import generate, read_manifest
 
 # --------------------------------------------------------------------------------------------------
 # Independent readers
@@ -69,6 +73,12 @@ def sample_rows(image: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 def split_lines(path: Path) -> list[list[str]]:
     return [line.split() for line in path.read_text().splitlines()]
+
+
+def load_rig(root: Path) -> Rig:
+    """The rig a generated world was rendered with (its native size is in the manifest)."""
+    height, width = read_manifest(root)["native_size"]
+    return make_rig(height, width)
 
 
 def drives(root: Path) -> list[Path]:
@@ -280,7 +290,7 @@ def test_render_frame_depth_of_flat_ground_follows_the_pixel_convention() -> Non
     )
     road = Road(amp=np.zeros(1), wavelength=np.ones(1), phase=np.zeros(1), half_width=4.0, sidewalk=2.0)
     world = World(road, empty, np.array([0.0, -1.0, 0.0]), np.full(3, 0.5), np.full(3, 0.8), key=1)
-    rig = synthetic.make_rig(48, 160)
+    rig = make_rig(48, 160)
     pose = np.eye(4)
     pose[1, 3] = -1.65
     rows = np.arange(48)
@@ -437,7 +447,7 @@ def test_cli_output_is_deterministic_across_processes(
 
 
 def test_different_seed_gives_a_different_world() -> None:
-    rig = synthetic.make_rig(32, 96)
+    rig = make_rig(32, 96)
     frames = []
     for seed in (0, 1):
         world, poses = sequence_world(seed, "raw", 0, 2)
@@ -475,7 +485,7 @@ def test_failed_generation_leaves_no_partial_tree(tmp_path: Path, monkeypatch: p
         if len(calls) == 2:
             raise RuntimeError("disk full")
 
-    monkeypatch.setattr(synthetic, "_run_job", failing_job)
+    monkeypatch.setattr(writer, "_run_job", failing_job)
     with pytest.raises(RuntimeError, match="disk full"):
         generate(tmp_path / "world", preset="tiny", workers=1)
     assert list(tmp_path.iterdir()) == []  # neither the root nor the temporary folder
@@ -487,7 +497,7 @@ def test_unknown_preset_is_rejected(tmp_path: Path) -> None:
 
 
 def test_presets_are_sized_as_documented() -> None:
-    presets = synthetic.PRESETS
+    presets = PRESETS
     assert sum(presets["bench_eigen"].test_drives) == 697
     default = presets["default"]
     interior = sum(n - 2 for n in default.train_drives)

@@ -1,4 +1,4 @@
-# The synthetic KITTI-like world (undemon.data.synthetic), in the KITTI raw layout. prepare_data()
+# The synthetic KITTI-like world (undemon.synth), in the KITTI raw layout. prepare_data()
 # generates it under `root` when it is missing; the experiment picks the preset and the sizes.
 root: ${paths.data_dir}/synthetic/${data.synthetic.preset}
 mode: raw

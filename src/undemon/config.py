@@ -191,7 +191,7 @@ class CameraInfo:
 # ---------------------------------------------------------------------------------------------- data
 #: Data modes: KITTI raw drives, KITTI 2015 stereo, odometry sequences, a folder of your own stereo pairs.
 DATA_MODES: tuple[str, ...] = ("raw", "kitti_stereo", "odometry", "stereo_folder")
-#: The modes the synthetic world has data for (one sub-folder each, ``undemon.data.synthetic.SUBTREES``).
+#: The modes the synthetic world has data for (one sub-folder each, ``undemon.synth.planner.SUBTREES``).
 SYNTHETIC_MODES: tuple[str, ...] = ("raw", "kitti_stereo", "odometry")
 
 
@@ -243,7 +243,7 @@ class AugmentConfig:
 
 @dataclass
 class SyntheticConfig:
-    """Generate the synthetic world at ``root`` when missing (:func:`undemon.data.synthetic.generate`)."""
+    """Generate the synthetic world at ``root`` when missing (:func:`undemon.synth.writer.generate`)."""
 
     preset: str = "default"
     seed: int = 0

@@ -178,7 +178,8 @@ def archives_text(splits: Sequence[str] | None = None) -> str:
 
 
 def _world(args: argparse.Namespace) -> int:
-    from undemon.data.synthetic import KittiWorldSpec, generate_kitti
+    from undemon.synth.planner import KittiWorldSpec
+    from undemon.synth.writer import generate_kitti
 
     spec = KittiWorldSpec(
         splits=tuple(args.split),

@@ -7,8 +7,9 @@ import sys
 import time
 from collections.abc import Sequence
 
-from undemon.data.synthetic import PRESETS, generate, read_manifest
 from undemon.errors import UndemonError
+from undemon.synth.planner import PRESETS
+from undemon.synth.writer import generate, read_manifest
 
 
 def _parser() -> argparse.ArgumentParser:

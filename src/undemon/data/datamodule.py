@@ -56,10 +56,11 @@ from undemon.data.datasets import (
     collate,
 )
 from undemon.data.stereo_folder import StereoFolderDataset
-from undemon.data.synthetic import SUBTREES, generate
 from undemon.errors import ConfigError
 from undemon.kitti.splits import PKG_PREFIX, resolve_split_path
 from undemon.resilience import ResumableDataLoader, ResumableSampler
+from undemon.synth.planner import SUBTREES
+from undemon.synth.writer import generate
 
 #: What :meth:`KittiDataModule.build_dataset` returns: every one has ``__len__`` and ``camera(index)``.
 SplitDataset = KittiDataset | StereoFolderDataset
@@ -80,7 +81,7 @@ def split_path(cfg: DataConfig, stage: str) -> Path | None:
 
 def prepare_synthetic_world(cfg: DataConfig) -> None:
     """Generate the synthetic world at ``cfg.root`` when ``cfg.synthetic`` is set and the world is not
-    complete there yet (:func:`undemon.data.synthetic.generate` returns a complete one untouched)."""
+    complete there yet (:func:`undemon.synth.writer.generate` returns a complete one untouched)."""
     if cfg.synthetic is not None:
         generate(Path(cfg.root), preset=cfg.synthetic.preset, seed=cfg.synthetic.seed)
 
