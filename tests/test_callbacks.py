@@ -25,11 +25,11 @@ from undemon.callbacks import (
     ImageGrids,
     MetricTable,
     ReconstructionCurves,
-    StepProgress,
     TrajectoryPlot,
     reconstruction_grids,
 )
 from undemon.errors import DataError
+from undemon.progress import StepProgress
 from undemon.report import DEPTH_METRIC_NAMES, label
 
 H, W, BATCH = 16, 32, 3

@@ -40,7 +40,6 @@ from lightning.pytorch.callbacks import ModelCheckpoint, ProgressBar
 from lightning.pytorch.loggers import Logger, TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
 
-from undemon.callbacks import StepProgress
 from undemon.checkpoint import load_checkpoint, load_net_weights
 from undemon.config import DataConfig, ModelConfig, dataclass_to_dict, to_dataclass, validate_train_config
 from undemon.data.datamodule import KittiDataModule
@@ -48,6 +47,7 @@ from undemon.errors import ConfigError
 from undemon.eval.baseline import train_set_mean_baseline
 from undemon.io import atomic_write_json, atomic_write_text
 from undemon.model import UnDEMoN
+from undemon.progress import StepProgress
 from undemon.report import DEPTH_METRIC_NAMES, POSE_METRIC_NAMES, MachineUsage, config_tree, rich_table
 from undemon.resilience import AtomicCheckpointIO, RNGStateCallback, choose_resume_checkpoint
 
