@@ -23,9 +23,9 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from undemon.config import register_configs
 from undemon.errors import ConfigError, UndemonError
 from undemon.eval.runner import data_override_argv, run_from_config
+from undemon.resolvers import register_configs
 
 register_configs()
 

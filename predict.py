@@ -16,8 +16,9 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue
 
-from undemon.config import PredictConfig, register_configs, to_dataclass
+from undemon.config import PredictConfig, to_dataclass
 from undemon.errors import ConfigError, UndemonError
+from undemon.resolvers import register_configs
 
 log = logging.getLogger("predict")
 register_configs()

@@ -23,8 +23,8 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from undemon.config import register_configs
 from undemon.errors import ConfigError, UndemonError
+from undemon.resolvers import register_configs
 from undemon.train import objective, resume_argv, run
 
 register_configs()

@@ -37,7 +37,8 @@ from pathlib import Path
 from typing import Any
 
 from undemon.io import atomic_write_json
-from undemon.report import MachineUsage, format_significant, markdown_table
+from undemon.machine import MachineUsage
+from undemon.report import format_significant, markdown_table
 
 # The same OpenMP policy as train.py (before torch is imported, which every script does lazily after
 # this module): busy-waiting OpenMP threads steal the cores that data workers and other processes need.
@@ -73,7 +74,7 @@ def compose_config(overrides: list[str]) -> Any:
     would see it (``experiment=synthetic`` is the default recipe)."""
     from hydra import compose, initialize_config_dir
 
-    from undemon.config import register_configs
+    from undemon.resolvers import register_configs
 
     register_configs()
     with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
@@ -292,7 +293,7 @@ def load_average() -> list[float]:
 
 class Usage:
     """Load average and hypervisor steal over a stretch of measurement: ``Usage()`` starts it,
-    :meth:`report` ends it (:class:`undemon.report.MachineUsage` counts the steal)."""
+    :meth:`report` ends it (:class:`undemon.machine.MachineUsage` counts the steal)."""
 
     def __init__(self) -> None:
         self.start_load = load_average()
@@ -331,7 +332,7 @@ def machine_info() -> dict[str, Any]:
     import numpy
     import torch
 
-    from undemon.config import cpu_precision
+    from undemon.machine import cpu_precision
 
     return {
         "cpu": cpu_model(),

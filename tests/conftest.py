@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from undemon.config import register_configs
+from undemon.resolvers import register_configs
 
 # What the entry points do before Hydra composes: the schemas and the undemon_* resolvers.
 register_configs()

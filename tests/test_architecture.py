@@ -116,11 +116,19 @@ def test_kitti_is_formats_only() -> None:
         assert not forbidden, f"{name} imports {forbidden}"
 
 
-def test_the_config_module_imports_no_torch_at_import_time() -> None:
+def test_composing_a_config_imports_no_torch() -> None:
     # Composing a config (and --help) stays fast: torch is imported only where a value is checked.
     import subprocess
     import sys
 
-    code = "import sys, undemon.config; print('torch' in sys.modules)"
+    code = (
+        "import sys\n"
+        "from hydra import compose, initialize_config_dir\n"
+        "from undemon.resolvers import register_configs\n"
+        "register_configs()\n"
+        f"with initialize_config_dir(config_dir={str(SRC.parent / 'conf')!r}, version_base='1.3'):\n"
+        "    compose('train', overrides=['experiment=smoke'])\n"
+        "print('torch' in sys.modules)\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -344,7 +344,7 @@ def test_trainer_gpu_is_set_for_speed(compose_train, monkeypatch: pytest.MonkeyP
     compiled nets and losses, pinned memory, one loader worker per core but one."""
     import os
 
-    from undemon.config import num_workers
+    from undemon.machine import num_workers
 
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(12)), raising=False)
     cfg = compose_train("experiment=paper_kitti", "data.root=/nonexistent")

@@ -28,7 +28,7 @@ from pathlib import Path
 import pytest
 from train_cli import finish, start, train_cmd
 
-from undemon.config import cpu_precision
+from undemon.machine import cpu_precision
 
 pytestmark = pytest.mark.slow
 

@@ -5,7 +5,7 @@ run:
   dir: ${undemon_run_dir:${resume},${paths.log_dir}/${task_name}/runs/${now:%Y-%m-%d}_${now:%H-%M-%S}}
 sweep:
   dir: ${paths.log_dir}/${task_name}/multiruns/${now:%Y-%m-%d}_${now:%H-%M-%S}
-  # undemon.config.job_dir_name: a path in a value becomes one directory name; no overrides: the job number.
+  # undemon.resolvers.job_dir_name: a path in a value becomes one directory name; no overrides: the job number.
   subdir: ${undemon_job_dir:${hydra.job.override_dirname},${hydra.job.num}}
 job:
   # Never change the working directory: every path comes from paths.*.

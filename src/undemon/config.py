@@ -1,4 +1,4 @@
-"""Every configuration schema of the project (typed dataclasses), registered in Hydra's ConfigStore.
+"""Every configuration schema of the project (typed dataclasses) and the checks of their values.
 
 One home for the schemas of ``train.py`` (:class:`TrainConfig`: model, data with its augmentation and
 synthetic world, trainer, logger, paths), ``eval.py`` (:class:`EvalRunConfig` with the protocol
@@ -9,8 +9,8 @@ node*: a misspelt key (``model.loss.lambda_lr_typo=1``, ``data.hieght=64``, ``ev
 wrongly typed value fails at composition, before anything runs. ``callbacks`` is the one untyped mapping
 (each entry is an instantiable ``_target_`` node owned by ``conf/callbacks/``).
 
-The entry points call :func:`register_configs` (schemas and the ``undemon_*`` resolvers) before Hydra
-composes; tests do the same in ``tests/conftest.py``.
+The entry points call :func:`undemon.resolvers.register_configs` (these schemas and the ``undemon_*``
+resolvers) before Hydra composes; tests do the same in ``tests/conftest.py``.
 
 Checks that need more than one value (image size divisible by 32, PoseNet needs ``num_frames >= 2``, an
 allowed net combination, ...) live in :func:`validate_train_config` and raise
@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -51,7 +50,6 @@ __all__ = [
     "SyntheticConfig",
     "TrainConfig",
     "TrainerConfig",
-    "register_configs",
     "to_dataclass",
     "validate_train_config",
 ]
@@ -609,46 +607,6 @@ class TrainConfig:
     paths: PathsConfig = MISSING
 
 
-def _run_dir(resume: str | None, default: str, *, _root_: DictConfig | None = None) -> str:
-    """``hydra.run.dir``: an overridden ``paths.output_dir``, else the resumed run's directory if
-    ``resume`` is set, else the fresh default. So a run's outputs and the config Hydra writes beside them
-    (``.hydra/``) share one directory whichever of the two the user names."""
-    explicit = _explicit_output_dir(_root_)
-    if explicit is not None:
-        return explicit
-    return str(resume) if resume not in (None, "", "None", "null") else default
-
-
-def _explicit_output_dir(root: DictConfig | None) -> str | None:
-    """``paths.output_dir`` when it was set to a directory of its own (not the default, which follows
-    Hydra's run directory: ``${hydra:runtime.output_dir}``), else ``None``."""
-    if root is None or "paths" not in root:
-        return None
-    raw = OmegaConf.to_container(root.paths, resolve=False).get("output_dir")
-    if raw is None or "hydra:" in str(raw):
-        return None
-    return str(root.paths.output_dir)
-
-
-def cpu_precision() -> str:
-    """``trainer.precision`` for a CPU run: ``bf16-mixed`` where the CPU has native bf16 matrix units
-    (AMX or AVX512-BF16, where bf16 convolutions are much faster than fp32), else ``32-true`` (without
-    them bf16 is emulated and slower). Used as ``${undemon_cpu_precision:}``."""
-    import torch
-
-    native = torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
-    return "bf16-mixed" if native else "32-true"
-
-
-def num_workers(limit: int = 16) -> int:
-    """``data.num_workers`` for a GPU run: one loader worker per core this process may use but one (for
-    the main process), at most ``limit``. Used as ``${undemon_num_workers:}``."""
-    import os
-
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(limit, cores - 1))
-
-
 #: The validation metric that ranks checkpoints, by ``data.mode``: odometry data has GT poses, not depth.
 #: A stereo folder has no ground truth: its validation pairs (``data.val_split``) rank checkpoints by
 #: their reconstruction loss; without them only ``last.ckpt`` is written, at the end of training.
@@ -666,71 +624,6 @@ def checkpoint_filename(mode: str) -> str:
     (``${undemon_checkpoint_filename:${data.mode}}``; the key is spelled out because it has a "/")."""
     key = val_monitor(mode)
     return f"step_{{step:07d}}-{key.split('/')[-1]}_{{{key}:.4f}}"
-
-
-def config_groups_help(*groups: str) -> str:
-    """The ``--help`` lines ``group: option, option`` of the named config groups only
-    (``${undemon_config_groups:data,eval,paths}`` in a ``hydra.help.template``): eval.py and predict.py
-    share the ``conf/`` folder with train.py, and Hydra's ``$APP_CONFIG_GROUPS`` would list every group."""
-    if not groups:
-        return "(none: every option is a key=value below)\n"
-    from hydra.core.global_hydra import GlobalHydra
-
-    loader = GlobalHydra.instance().config_loader()
-    return "".join(f"{group}: {', '.join(sorted(loader.get_group_options(group)))}\n" for group in groups)
-
-
-#: Longest sweep-job directory name built from the overrides (file systems allow 255 bytes).
-_MAX_JOB_DIR = 240
-
-
-def job_dir_name(override_dirname: str, num: Any) -> str:
-    """A sweep job's sub-directory: its overrides, e.g. ``model=d,seed=1`` (``hydra.job.override_dirname``;
-    ``${undemon_job_dir:${hydra.job.override_dirname},${hydra.job.num}}``). A path value becomes its last
-    component and a short hash of the whole (``data.root=tiny~3f2a1c``), so the job stays one readable
-    directory; a name still too long for the file system is cut and given a hash of the whole; a job
-    without overrides is named by its number."""
-    import hashlib
-
-    def digest(text: str, n: int) -> str:
-        return hashlib.sha1(text.encode()).hexdigest()[:n]
-
-    items = []
-    for item in str(override_dirname).split(","):
-        key, eq, value = item.rpartition("=") if "=" in item else ("", "", item)
-        if "/" in value or "\\" in value:
-            tail = value.rstrip("/\\").replace("\\", "/").rsplit("/", 1)[-1] or "root"
-            value = f"{tail}~{digest(value, 6)}"
-        items.append(f"{key}{eq}{value}")
-    name = ",".join(items).replace("/", "_").replace("\\", "_")
-    if not name:
-        return str(num)
-    if len(name.encode()) > _MAX_JOB_DIR:
-        name = name.encode()[: _MAX_JOB_DIR - 11].decode(errors="ignore") + "-" + digest(name, 10)
-    return name
-
-
-def register_configs() -> None:
-    """Store the schemas in Hydra's ConfigStore (``train_schema``, ``eval_schema``, ``predict_schema``) and
-    register the ``undemon_*`` resolvers; idempotent. The entry points call it before composing."""
-    cs = ConfigStore.instance()
-    cs.store(name="train_schema", node=TrainConfig)
-    cs.store(name="eval_schema", node=EvalRunConfig)
-    cs.store(name="predict_schema", node=PredictConfig)
-    if not OmegaConf.has_resolver("undemon_run_dir"):
-        OmegaConf.register_new_resolver("undemon_run_dir", _run_dir)
-    if not OmegaConf.has_resolver("undemon_cpu_precision"):
-        OmegaConf.register_new_resolver("undemon_cpu_precision", cpu_precision)
-    if not OmegaConf.has_resolver("undemon_num_workers"):
-        OmegaConf.register_new_resolver("undemon_num_workers", num_workers)
-    if not OmegaConf.has_resolver("undemon_val_monitor"):
-        OmegaConf.register_new_resolver("undemon_val_monitor", val_monitor)
-    if not OmegaConf.has_resolver("undemon_checkpoint_filename"):
-        OmegaConf.register_new_resolver("undemon_checkpoint_filename", checkpoint_filename)
-    if not OmegaConf.has_resolver("undemon_config_groups"):
-        OmegaConf.register_new_resolver("undemon_config_groups", config_groups_help)
-    if not OmegaConf.has_resolver("undemon_job_dir"):
-        OmegaConf.register_new_resolver("undemon_job_dir", job_dir_name)
 
 
 # -------------------------------------------------------------------------------------- validation

@@ -11,11 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
-import resource
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Final, Protocol
 
 #: The seven depth errors of the Eigen-split protocol, in the paper's column order.
@@ -220,40 +216,3 @@ def config_tree(cfg: Any, first: Sequence[str] = ()) -> Any:
             text = str(node)
         branch.add(Syntax(text.rstrip() or "{}", "yaml", theme="ansi_dark", background_color="default"))
     return tree
-
-
-# -------------------------------------------------------------------------------------- machine use
-@dataclass(frozen=True)
-class MachineUsage:
-    """CPU seconds of this process (and its finished children: data workers, generators) and the
-    machine's CPU tick counters, so a wall time can be read against how much CPU the run actually got."""
-
-    cpu_seconds: float
-    #: ``(steal, total)`` clock ticks of all CPUs from ``/proc/stat``; ``None`` off Linux.
-    ticks: tuple[int, int] | None
-
-    @classmethod
-    def now(cls) -> MachineUsage:
-        cpu = sum(
-            getattr(resource.getrusage(who), field)
-            for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
-            for field in ("ru_utime", "ru_stime")
-        )
-        try:  # Linux: "cpu user nice system idle iowait irq softirq steal ..." in clock ticks
-            fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-            return cls(cpu, (fields[7], sum(fields[:8])))
-        except (OSError, ValueError, IndexError):
-            return cls(cpu, None)
-
-    def since(self) -> dict[str, Any]:
-        """``cpu_seconds`` used since this snapshot, ``cores``, and ``steal_fraction``: the share of the
-        machine's CPU time the hypervisor gave to other guests meanwhile (``None`` off Linux)."""
-        end = MachineUsage.now()
-        steal = None
-        if self.ticks is not None and end.ticks is not None:
-            steal = round((end.ticks[0] - self.ticks[0]) / max(1, end.ticks[1] - self.ticks[1]), 3)
-        return {
-            "cpu_seconds": round(end.cpu_seconds - self.cpu_seconds, 1),
-            "cores": os.cpu_count(),
-            "steal_fraction": steal,
-        }

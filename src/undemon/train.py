@@ -46,9 +46,10 @@ from undemon.data.datamodule import KittiDataModule
 from undemon.errors import ConfigError
 from undemon.eval.baseline import train_set_mean_baseline
 from undemon.io import atomic_write_json, atomic_write_text
+from undemon.machine import MachineUsage
 from undemon.model import UnDEMoN
 from undemon.progress import StepProgress
-from undemon.report import DEPTH_METRIC_NAMES, POSE_METRIC_NAMES, MachineUsage, config_tree, rich_table
+from undemon.report import DEPTH_METRIC_NAMES, POSE_METRIC_NAMES, config_tree, rich_table
 from undemon.resilience import AtomicCheckpointIO, RNGStateCallback, choose_resume_checkpoint
 
 log = logging.getLogger(__name__)

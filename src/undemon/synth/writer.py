@@ -35,7 +35,6 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
-import resource
 import secrets
 import shutil
 import time
@@ -58,6 +57,7 @@ from undemon.kitti.files import (
 )
 from undemon.kitti.layout import STEREO_KEY_FRAME, OdometryLayout, RawLayout, StereoLayout, drive_date
 from undemon.kitti.splits import write_split_file
+from undemon.machine import MachineUsage
 from undemon.synth.drives import ODOMETRY_STREAM, kitti_world_id, make_drive
 from undemon.synth.planner import (
     PRESETS,
@@ -446,7 +446,7 @@ def generate_kitti(root: str | Path, spec: KittiWorldSpec, workers: int = 1) -> 
         return manifest
     if root.exists() and any(root.iterdir()):
         raise DataError(root, "exists, is not empty and has no manifest.json; refusing to write into it")
-    started, cpu_started = time.perf_counter(), _cpu_seconds()
+    started, usage = time.perf_counter(), MachineUsage.now()
     plan = plan_kitti(spec)
     root.parent.mkdir(parents=True, exist_ok=True)
     tmp = root.parent / f".{root.name}.partial-{secrets.token_hex(6)}"
@@ -459,7 +459,7 @@ def generate_kitti(root: str | Path, spec: KittiWorldSpec, workers: int = 1) -> 
         else:
             rendered = sum(_run_kitti_job(job) for job in jobs)
         _write_kitti_metadata(tmp, plan, spec)
-        seconds, cpu = time.perf_counter() - started, _cpu_seconds() - cpu_started
+        seconds, cpu = time.perf_counter() - started, MachineUsage.now().cpu_seconds - usage.cpu_seconds
         manifest = {
             "format_version": KITTI_FORMAT_VERSION,
             "generator": "undemon.synth.writer.generate_kitti",
@@ -497,9 +497,3 @@ def generate_kitti(root: str | Path, spec: KittiWorldSpec, workers: int = 1) -> 
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return manifest
-
-
-def _cpu_seconds() -> float:
-    """CPU time of this process and its reaped children (the render pool's workers)."""
-    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
