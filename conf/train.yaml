@@ -2,7 +2,8 @@
 #
 # `train_schema` (undemon.config.TrainConfig, a dataclass in Hydra's ConfigStore) comes first, so every
 # group option below is merged into a typed node: a misspelt key or a wrongly typed value fails at
-# composition. `_self_` comes before the groups, so the group options override the values here.
+# composition. The top-level keys (seed, resume, ckpt_path, init_from, tags, test, test_ckpt, baseline,
+# num_threads, ...) keep the schema's defaults, documented there; the groups below state what differs.
 #
 #   python train.py                          # default synthetic recipe (experiment=synthetic), model d_dis_p
 #   python train.py model=d                  # the "D" ablation (DispNet only)
@@ -33,27 +34,3 @@ defaults:
   # Machine-specific, git-ignored overrides (e.g. a SLURM launcher), if conf/local/default.yaml exists.
   - optional local: default
 
-task_name: train
-# seed_everything(seed, workers=True); the ablation sweep uses 0, 1, 2.
-seed: 0
-# null, or the directory of an earlier run to continue (same directory, from checkpoints/last.ckpt,
-# with that run's overrides).
-resume: null
-# lightning-hydra-template's spelling of resume: a run directory or its checkpoints/last.ckpt.
-ckpt_path: null
-# null, or a checkpoint whose weights start a new run (nets in both are loaded, the others start fresh).
-init_from: null
-# Labels of the run (metrics.json, the loggers, the log).
-tags: [dev]
-# Print the composed config as a tree at start (also saved as config_tree.txt in the run directory).
-print_config: true
-# What train.py returns to a Hydra sweeper (Optuna): val/<metric> or test/<metric>.
-optimized_metric: ${undemon_val_monitor:${data.mode}}
-# Test the trained model (and write metrics.json) after fitting.
-test: true
-# Weights to test: best (the checkpoint callback's monitor, e.g. val/abs_rel) or last.
-test_ckpt: best
-# Add the "train set mean" baseline row (per-pixel mean of the training ground truth) to the table.
-baseline: true
-# torch.set_num_threads for training (null = one per core).
-num_threads: null

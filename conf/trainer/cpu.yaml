@@ -2,5 +2,4 @@ defaults:
   - default
 
 accelerator: cpu
-devices: 1
 deterministic: true

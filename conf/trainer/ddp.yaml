@@ -9,6 +9,4 @@ defaults:
 accelerator: gpu
 devices: auto
 strategy: ddp
-num_nodes: 1
-sync_batchnorm: false   # the nets have no BatchNorm
 deterministic: warn

@@ -6,7 +6,6 @@ defaults:
 
 trainer:
   accelerator: gpu
-  devices: 1
   # bf16 autocast for the nets, losses in fp32 (GPUs before Ampere have no bf16: use 16-mixed).
   precision: bf16-mixed
   # cuDNN times its kernels once for the fixed input size and keeps the fastest.

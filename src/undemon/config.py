@@ -347,19 +347,23 @@ class DataConfig:
 # ------------------------------------------------------------------------------------------- trainer
 @dataclass
 class TrainerConfig:
-    """The ``lightning.Trainer`` arguments the project uses (typed, so a misspelt flag fails)."""
+    """The ``lightning.Trainer`` arguments the project uses (typed, so a misspelt flag fails), with the
+    project's defaults: one device, steps rather than epochs as in the paper, the outputs in the run
+    directory. The ``trainer`` group's options (``conf/trainer/``) state what differs."""
 
     accelerator: str = "auto"
-    devices: Any = "auto"
+    devices: Any = 1
     strategy: Any = "auto"
     num_nodes: int = 1
     precision: Any = "32-true"
-    max_steps: int = -1
+    #: The paper's 240K iterations; ``-1`` with ``max_epochs`` for an epoch-based run.
+    max_steps: int = 240000
     max_epochs: int | None = None
     min_steps: int | None = None
-    val_check_interval: Any = None
-    check_val_every_n_epoch: int | None = 1
-    num_sanity_val_steps: int | None = None
+    #: Validate every N optimizer steps, independent of the epoch length (hence no per-epoch check).
+    val_check_interval: Any = 2000
+    check_val_every_n_epoch: int | None = None
+    num_sanity_val_steps: int | None = 1
     log_every_n_steps: int | None = 50
     limit_train_batches: Any = None
     limit_val_batches: Any = None
@@ -382,19 +386,24 @@ class TrainerConfig:
     #: ``null``, a Lightning profiler name (``simple``, ``advanced``, ``pytorch``) or an instantiable
     #: ``_target_`` node (``conf/debug/profiler.yaml`` writes its report into the run directory).
     profiler: Any = None
-    default_root_dir: str | None = None
+    default_root_dir: str | None = "${paths.output_dir}"
 
 
 # --------------------------------------------------------------------------------------------- paths
 @dataclass
 class PathsConfig:
-    """Every path the run reads or writes is derived from these."""
+    """Every path the run reads or writes is derived from these (the ``paths`` group states what differs)."""
 
-    #: Project root: ``$UNDEMON_ROOT`` (the root ``train.py`` sets it to its own folder) or the cwd.
+    #: Project root: ``$UNDEMON_ROOT`` (the root ``train.py`` sets it to its own folder), else the cwd.
     root_dir: str = "${oc.env:UNDEMON_ROOT,.}"
+    #: Datasets (the synthetic world is generated under ``data_dir/synthetic/<preset>``).
     data_dir: str = "${paths.root_dir}/data"
+    #: Runs: ``log_dir/<task_name>/runs/<date>_<time>``; sweeps:
+    #: ``log_dir/<task_name>/multiruns/<date>_<time>/<job>``.
     log_dir: str = "${paths.root_dir}/logs"
-    #: The run directory: metrics.json, checkpoints/, tensorboard/, .hydra/ all go here.
+    #: This run's directory (Hydra's run or sweep-job dir): metrics.json, checkpoints/, tensorboard/,
+    #: .hydra/. Overriding it (``paths.output_dir=DIR``) moves Hydra's run dir there too
+    #: (``conf/hydra/default.yaml``).
     output_dir: str = "${hydra:runtime.output_dir}"
 
 
@@ -528,23 +537,38 @@ class EvalRunConfig:
 class PredictConfig:
     """The primary config of ``predict.py`` (``conf/predict.yaml``); see :func:`undemon.predict.run`."""
 
+    #: A checkpoint written by train.py (any ablation: d, d_dis, d_dis_p).
     ckpt_path: str = MISSING
+    #: An image, a folder of png/jpg/jpeg images, a multi-frame gif/tiff, or a video.
     input: str = MISSING
+    #: The folder for ``<stem>_disp.png``, ``<stem>_depth.png`` (and ``.npy`` with ``save_npy``);
+    #: ``predict.py`` defaults to a new ``predictions/<date>_<time>`` per run.
     output: str = MISSING
     batch_size: int = 4
+    #: monodepth's flip post-processing (doubles the compute).
     post_process: bool = False
+    #: Also write float32 disparity (fraction of the width) and depth (m) at the input size.
     save_npy: bool = False
+    #: Focal length in px at the input size; ``null``: ``calib``, else the training fx scaled to the
+    #: input width.
     focal: float | None = None
+    #: A KITTI ``calib_cam_to_cam.txt``: ``P_rect_02[0,0]`` rescaled by ``W_input / S_rect_02`` width.
     calib: str | None = None
+    #: Metres; ``null``: the checkpoint's training baseline (what the network learned).
     baseline: float | None = None
+    #: ``auto`` | ``cpu`` | ``cuda``.
     device: str = "auto"
-    #: :func:`undemon.inference.prepare_dispnet`: ``auto`` = the fastest measured backend of the device.
+    #: :func:`undemon.inference.prepare_dispnet`: ``auto`` = the fastest measured backend of the device
+    #: (``eager`` | ``jit`` | ``compile`` | ``onnxruntime`` otherwise).
     backend: str = "auto"
+    #: ``32-true`` | ``bf16-mixed`` (bf16 convolutions: faster on CPUs with AMX, ~1e-3 off).
     precision: str = "32-true"
+    #: A progress bar over the frames.
     progress: bool = True
     #: Also write ``<stem>.ply``: a coloured point cloud in metres (camera frame: x right, y down, z
     #: forward) of every pixel with a depth in ``(0, ply_max_depth]``.
     save_ply: bool = False
+    #: Metres; farther pixels (and the sky) are left out of the point cloud.
     ply_max_depth: float = 80.0
 
 
