@@ -5,7 +5,7 @@ What is measured (``eval`` section of ``benchmarks/results.json``):
 
 * ``gt_reference``, at KITTI's size (scans of 120k points over 360°, 375x1242 calibration,
   :func:`bench_common.write_kitti_size_tree`): :func:`undemon.kitti.lidar.generate_depth_map` against
-  :func:`~undemon.kitti.lidar.reference_depth_map` (the recipe written plainly: homogeneous projection,
+  ``reference_depth_map`` of ``tests/reference.py`` (the recipe written plainly: homogeneous projection,
   ``round - 1``, in-image filter, ``np.minimum.at`` over ``(row, col)``), side by side in one process,
   interleaved pass by pass; ``speedup`` = best reference pass ÷ best fast pass over the same frames, for
   ``lidar_x`` ground truth; the maps are compared for equality in both GT modes.
@@ -108,7 +108,10 @@ def reference_case(frames: int = 24, passes: int = 5, points: int = bc.KITTI_POI
     """The fast GT and cache build against the plain recipe at KITTI's size (a spawned child runs this)."""
     import numpy as np
 
-    from undemon.kitti.lidar import export_gt_depths, load_gt_depths, reference_depth_map
+    from undemon.kitti.lidar import export_gt_depths, load_gt_depths
+
+    sys.path.insert(0, str(bc.REPO_ROOT / "tests"))  # the plain recipe is a test oracle
+    from reference import reference_depth_map
 
     with tempfile.TemporaryDirectory(prefix="undemon-bench-kitti-") as tmp:
         raw, split = bc.write_kitti_size_tree(Path(tmp), frames, points)

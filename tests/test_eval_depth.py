@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from reference import reference_depth_map
 
 from undemon.errors import DataError
 from undemon.eval.baseline import resize_mean_depth, train_set_mean_depth
@@ -20,7 +21,6 @@ from undemon.kitti.lidar import (
     generate_depth_map,
     gt_cache_path,
     load_gt_depths,
-    reference_depth_map,
     save_gt_depths,
 )
 from undemon.kitti.splits import SplitEntry

@@ -93,11 +93,12 @@ def generate_depth_map(
     the true per-pixel minimum. The two differ only in the first and last columns, which both crops
     exclude, so cropped metrics are identical.
 
-    The same maps as :func:`reference_depth_map` (the recipe written plainly; tests compare the two),
-    computed with less work: the calibration is parsed once per date, only the xyz columns of the points
-    in front are converted to float64, the vertical coordinate is computed only for points inside the
-    image's columns, and the minimum is taken on flat pixel indices into a float32 map (a per-pixel
-    minimum commutes with the final float32 rounding, which is monotonic).
+    The same maps as the recipe written plainly (``reference_depth_map`` in ``tests/reference.py``, which
+    the tests and benchmarks compare against), computed with less work: the calibration is parsed once
+    per date, only the xyz columns of the points in front are converted to float64, the vertical
+    coordinate is computed only for points inside the image's columns, and the minimum is taken on flat
+    pixel indices into a float32 map (a per-pixel minimum commutes with the final float32 rounding, which
+    is monotonic).
     """
     matrix, calib_size = velo_to_image(calib_dir, cam)
     if image_shape is None:
@@ -127,39 +128,6 @@ def generate_depth_map(
     depth_map = np.zeros(height * width, dtype=np.float32)
     depth_map[index] = values
     return depth_map.reshape(height, width)
-
-
-def reference_depth_map(
-    calib_dir: str | Path,
-    velo_path: str | Path,
-    cam: int = 2,
-    vel_depth: bool = True,
-    image_shape: tuple[int, int] | None = None,
-) -> np.ndarray:
-    """:func:`generate_depth_map`'s recipe written plainly, as the reference code reads: homogeneous
-    points times the 3x4 projection, ``round - 1``, the in-image filter, ``np.minimum.at`` over
-    ``(row, col)`` into a float64 map. The oracle the fast path is tested and benchmarked against."""
-    calib = load_raw_calib(calib_dir)
-    if calib.Tr_velo_to_cam is None:
-        raise DataError(Path(calib_dir) / VELO_TO_CAM, "LiDAR calibration not found")
-    velo_to_im = (calib.projection(cam) @ calib.R_rect_00 @ calib.Tr_velo_to_cam)[:3]
-    if image_shape is None:
-        if calib.image_size is None:
-            raise DataError(calib.path, "no S_rect_02 to take the image size from")
-        image_shape = calib.image_size
-    height, width = image_shape
-    velo = np.asarray(load_velodyne(velo_path), dtype=np.float64)
-    velo = velo[velo[:, 0] >= 0]
-    velo[:, 3] = 1.0
-    projected = velo @ velo_to_im.T
-    u = np.round(projected[:, 0] / projected[:, 2]) - 1
-    v = np.round(projected[:, 1] / projected[:, 2]) - 1
-    depth = velo[:, 0] if vel_depth else projected[:, 2]
-    inside = (u >= 0) & (v >= 0) & (u < width) & (v < height)
-    depth_map = np.full((height, width), np.inf)
-    np.minimum.at(depth_map, (v[inside].astype(np.int64), u[inside].astype(np.int64)), depth[inside])
-    depth_map[np.isinf(depth_map) | (depth_map < 0)] = 0.0
-    return depth_map.astype(np.float32)
 
 
 @dataclass(frozen=True)
