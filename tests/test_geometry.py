@@ -132,7 +132,7 @@ def test_warp_gradient_wrt_disparity() -> None:
 
 
 def test_disp_to_depth_kitti_hand_value() -> None:
-    depth = disp_to_depth(torch.tensor([0.05]), 721.5377, 0.54, 1242)
+    depth = disp_to_depth(torch.tensor([0.05]), 721.5377, 0.54, 1242, zero_disparity="far")
     torch.testing.assert_close(depth, torch.tensor([721.5377 * 0.54 / (0.05 * 1242)]))
     assert abs(depth.item() - 6.2744) < 1e-3
 
@@ -141,14 +141,24 @@ def test_disp_depth_round_trip_and_per_batch_calibration() -> None:
     disp = torch.rand(2, 1, 4, 5) * 0.3 + 0.01
     focal = torch.tensor([721.5377, 707.0493])
     baseline = torch.tensor([0.54, 0.5327])
-    depth = disp_to_depth(disp, focal, baseline, 512)
+    depth = disp_to_depth(disp, focal, baseline, 512, zero_disparity="far")
     torch.testing.assert_close(depth[1], focal[1] * baseline[1] / (disp[1] * 512))
     torch.testing.assert_close(depth_to_disp(depth, focal, baseline, 512), disp)
 
 
 def test_zero_disparity_and_zero_depth_stay_finite() -> None:
-    assert torch.isfinite(disp_to_depth(torch.zeros(3), 700.0, 0.5, 1000)).all()
+    assert torch.isfinite(disp_to_depth(torch.zeros(3), 700.0, 0.5, 1000, zero_disparity="far")).all()
     assert torch.isfinite(depth_to_disp(torch.zeros(3), 700.0, 0.5, 1000)).all()
+
+
+def test_zero_disparity_is_no_depth_where_asked_and_the_same_depth_elsewhere() -> None:
+    disp = torch.tensor([[0.05, 0.0, -0.01, 1e-7]])
+    far = disp_to_depth(disp, 700.0, 0.5, 1000, zero_disparity="far")
+    no_depth = disp_to_depth(disp, 700.0, 0.5, 1000, zero_disparity="no_depth")
+    torch.testing.assert_close(no_depth, torch.tensor([[far[0, 0].item(), 0.0, 0.0, 700.0 * 0.5 / 1e-4]]))
+    torch.testing.assert_close(far[0, 1:3], torch.full((2,), 700.0 * 0.5 / (1e-6 * 1000)))  # the floor
+    with pytest.raises(ValueError, match="zero_disparity"):
+        disp_to_depth(disp, 700.0, 0.5, 1000, zero_disparity="inf")  # type: ignore[arg-type]
 
 
 # ----------------------------------------------------------------------------------------- pose

@@ -11,7 +11,7 @@ Everything here is batch-agnostic (no tensor is built for a fixed batch size) an
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, get_args
 
 import torch
 import torch.nn.functional as F
@@ -21,6 +21,7 @@ from torch import Tensor
 
 __all__ = [
     "PaddingMode",
+    "ZeroDisparity",
     "depth_to_disp",
     "disp_to_depth",
     "image_pyramid",
@@ -34,6 +35,8 @@ __all__ = [
 ]
 
 PaddingMode = Literal["zeros", "border"]
+#: What a zero (or negative) disparity becomes in :func:`disp_to_depth`.
+ZeroDisparity = Literal["far", "no_depth"]
 """Out-of-image behaviour of `warp_horizontal` (the ``grid_sample`` padding modes it maps to)."""
 
 
@@ -103,12 +106,17 @@ def _stereo_reciprocal(
     return f * bl / (x.clamp_min(min_value) * width)
 
 
+#: The disparity floor of ``zero_disparity="far"`` (fraction of the width).
+MIN_DISP = 1e-6
+
+
 def disp_to_depth(
     disp: Tensor,
     focal_px: Tensor | float,
     baseline: Tensor | float,
     width: int,
-    min_disp: float = 1e-6,
+    *,
+    zero_disparity: ZeroDisparity,
 ) -> Tensor:
     """Metric depth from a disparity given as a fraction of the width: ``depth = f·B / (disp·W)``.
 
@@ -120,15 +128,26 @@ def disp_to_depth(
         focal_px: horizontal focal length in pixels, scalar or shape ``B``.
         baseline: stereo baseline in metres, scalar or shape ``B``.
         width: image width in pixels that ``focal_px`` refers to.
-        min_disp: disparities are clamped to at least this before dividing. ``0.3·sigmoid`` saturates to
-            exactly 0 in float32 for logits below about -100, which would give ``inf`` depth and then
-            ``inf·0 = NaN`` in back-projection; 1e-6 caps depth at ``f·B/(1e-6·W)`` (~3e5 m on KITTI),
-            far beyond any evaluation range, so it never changes a meaningful value.
+        zero_disparity: what a disparity ``<= 0`` gives (no match, or a saturated sigmoid: ``0.3·sigmoid``
+            is exactly 0 in float32 for logits below about -100):
+
+            * ``far`` (training): disparities are clamped to at least :data:`MIN_DISP` before dividing,
+              so the depth stays finite (``inf`` would give ``inf·0 = NaN`` in back-projection); the cap
+              ``f·B/(1e-6·W)`` (~3e5 m on KITTI) lies far beyond any evaluation range, so it never
+              changes a meaningful value.
+            * ``no_depth`` (evaluation, prediction): depth 0, KITTI's "no depth" (and MD1's Eigen path),
+              which a metric's clamp lifts to ``min_depth``, counting it as a maximal error rather than
+              hiding it.
 
     Returns:
         Depth in metres, same shape as ``disp``.
     """
-    return _stereo_reciprocal(disp, focal_px, baseline, width, min_disp)
+    if zero_disparity == "far":
+        return _stereo_reciprocal(disp, focal_px, baseline, width, MIN_DISP)
+    if zero_disparity != "no_depth":
+        raise ValueError(f"zero_disparity must be one of {get_args(ZeroDisparity)}, got {zero_disparity!r}")
+    depth = _stereo_reciprocal(disp, focal_px, baseline, width, 0.0)
+    return torch.where(torch.isfinite(depth) & (disp > 0), depth, torch.zeros_like(depth))
 
 
 def depth_to_disp(

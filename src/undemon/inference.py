@@ -84,26 +84,6 @@ def resize_disparity(disp: Tensor, gt_shape: tuple[int, int]) -> Tensor:
     return F.interpolate(disp[None, None], size=gt_shape, mode="bilinear", align_corners=False)[0, 0]
 
 
-def disparity_to_depth(
-    disp: Tensor, focal_px: Tensor | float, baseline: Tensor | float, width: int
-) -> Tensor:
-    """Metric depth ``f·B / (disp·W)`` from a disparity (fraction of the width), 0 where the disparity is 0.
-
-    :func:`undemon.geometry.disp_to_depth` without its floor: a zero disparity (no match, or a saturated
-    sigmoid) gives depth 0 = "no depth" (KITTI's convention, and MD1's Eigen path), which a metric's clamp
-    then lifts to ``min_depth``, counting it as a maximal error rather than hiding it.
-
-    Args:
-        disp: ``B,...`` (or ``H,W``) disparity as a fraction of the width.
-        focal_px: focal length in pixels at width ``width`` (scalar or ``B``); only ``focal_px / width``
-            matters.
-        baseline: metres (scalar or ``B``).
-        width: the image width ``focal_px`` refers to.
-    """
-    depth = disp_to_depth(disp, focal_px, baseline, width, min_disp=0.0)
-    return torch.where(torch.isfinite(depth) & (disp > 0), depth, torch.zeros_like(depth))
-
-
 def disparity_to_depth_at_gt(
     disp: Tensor, gt_shape: tuple[int, int], focal: float | Tensor, baseline: float | Tensor
 ) -> Tensor:
@@ -116,9 +96,11 @@ def disparity_to_depth_at_gt(
         baseline: stereo baseline in metres.
 
     The *disparity* is resized (not the depth), then turned into GT pixels by the GT width
-    (docs/evaluation_protocol.md §1.4); a zero disparity gives depth 0 (:func:`disparity_to_depth`).
+    (docs/evaluation_protocol.md §1.4); a zero disparity gives depth 0 (``zero_disparity="no_depth"``).
     """
-    return disparity_to_depth(resize_disparity(disp, gt_shape), focal, baseline, gt_shape[1])
+    return disp_to_depth(
+        resize_disparity(disp, gt_shape), focal, baseline, gt_shape[1], zero_disparity="no_depth"
+    )
 
 
 def post_process_disparity(disp: Tensor, disp_of_flipped_input: Tensor) -> Tensor:

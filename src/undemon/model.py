@@ -347,7 +347,7 @@ class UnDEMoN(LightningModule):
         for s in range(num_scales):
             disp = left_disps[s]
             k_s = intrinsics[s]
-            depth = disp_to_depth(disp, k_s[:, 0, 0], baseline, width=disp.shape[-1])
+            depth = disp_to_depth(disp, k_s[:, 0, 0], baseline, width=disp.shape[-1], zero_disparity="far")
             w_s, v_s = inverse_warp(
                 src_pyramid[s],
                 depth.repeat_interleave(n_src, dim=0),
@@ -526,7 +526,7 @@ class UnDEMoN(LightningModule):
             focal, baseline = batch["K"][:, 0, 0], batch["baseline"]
         else:
             focal, baseline = self.camera.fx * width, self.camera.baseline
-        return {"disp": disp, "depth": disp_to_depth(disp, focal, baseline, width)}
+        return {"disp": disp, "depth": disp_to_depth(disp, focal, baseline, width, zero_disparity="far")}
 
     @torch.no_grad()
     def reconstruct(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:

@@ -61,10 +61,9 @@ from undemon.checkpoint import build_dispnet
 from undemon.data.datamodule import intrinsics_from_camera_info
 from undemon.data.datasets import scale_intrinsics
 from undemon.errors import ConfigError, DataError
-from undemon.geometry import backproject
+from undemon.geometry import backproject, disp_to_depth
 from undemon.inference import (
     DisparityNet,
-    disparity_to_depth,
     predict_disparity,
     prepare_dispnet,
     resolve_device,
@@ -373,8 +372,12 @@ def run(
             for frame, disp in zip(
                 pending, predict_batch(net, pending, size, torch_device, post_process), strict=True
             ):
-                depth = disparity_to_depth(
-                    torch.from_numpy(disp), to_fraction(frame.image.width), stereo_baseline, width=1
+                depth = disp_to_depth(
+                    torch.from_numpy(disp),
+                    to_fraction(frame.image.width),
+                    stereo_baseline,
+                    width=1,
+                    zero_disparity="no_depth",
                 ).numpy()
                 write_outputs(output, frame.name, disp, depth, save_npy)
                 if save_ply:
