@@ -13,9 +13,9 @@ Checkpoint contract (written by :class:`undemon.model.UnDEMoN` through Lightning
   (the :class:`~undemon.config.ModelConfig` as a dict; here only ``max_disp`` and ``pose_scale`` matter,
   the sigmoid range of DispNet and the output scale of PoseNet, which are not parameters), and
   ``camera = {fx, fy, cx, cy, baseline}`` of the training data, the intrinsics normalised by the image
-  width (``fx``, ``cx``) and height (``fy``, ``cy``), the baseline in metres; since issue 16 also
-  ``data``, the training :class:`~undemon.config.DataConfig` as a dict (``eval.py`` without ``data=``
-  evaluates its test split; older checkpoints lack it).
+  width (``fx``, ``cx``) and height (``fy``, ``cy``), the baseline in metres; and ``data``, the training
+  :class:`~undemon.config.DataConfig` as a dict (``eval.py`` without ``data=`` evaluates its test split;
+  a checkpoint without it must be given ``data=``).
 """
 
 from __future__ import annotations

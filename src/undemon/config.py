@@ -137,16 +137,16 @@ class MetricsConfig:
 
 @dataclass
 class SpeedConfig:
-    """Speed options that leave the training maths unchanged (measured in benchmarks/README.md).
+    """Speed options that leave the training maths unchanged (their effect: benchmarks/README.md).
 
     ``channels_last``: the nets' weights (and hence their activations) in NHWC, the layout oneDNN and
     cuDNN convolutions prefer, especially in bf16. ``compile_nets`` / ``compile_losses``:
     ``torch.compile`` of each net (in place, so checkpoints keep their keys) and of the appearance and
     smoothness losses (fuses their chains of elementwise SSIM/Charbonnier operations into a few
     kernels; shapes are compiled dynamically, so the four scales share one graph per function; the
-    warps stay eager, they were slower compiled). Compilation costs tens of
-    seconds to minutes before the first step (cached on disk for later runs), so it pays off for long
-    runs only. ``compile_mode``: ``torch.compile``'s ``mode`` (``None`` = default).
+    warps stay eager, which runs them faster than compiled). Compilation costs tens of seconds to
+    minutes before the first step (cached on disk for later runs), so it pays off for long runs only.
+    ``compile_mode``: ``torch.compile``'s ``mode`` (``None`` = default).
     """
 
     channels_last: bool = False
@@ -558,8 +558,8 @@ class PredictConfig:
     baseline: float | None = None
     #: ``auto`` | ``cpu`` | ``cuda``.
     device: str = "auto"
-    #: :func:`undemon.inference.prepare_dispnet`: ``auto`` = the fastest measured backend of the device
-    #: (``eager`` | ``jit`` | ``compile`` | ``onnxruntime`` otherwise).
+    #: :func:`undemon.inference.prepare_dispnet`: ``auto`` = the device's fastest backend, else ``eager``
+    #: | ``jit`` | ``compile`` | ``onnxruntime``.
     backend: str = "auto"
     #: ``32-true`` | ``bf16-mixed`` (bf16 convolutions: faster on CPUs with AMX, ~1e-3 off).
     precision: str = "32-true"

@@ -14,9 +14,9 @@ finest disparity on the batch it is built on differs by more than :data:`INFEREN
   compiled once per input shape, on the first call);
 * ``onnxruntime``: exported to ONNX in memory and run by ONNX Runtime's CPU provider (CPU, ``32-true``).
 
-``auto`` is :data:`CPU_BACKEND` on a CPU (the fastest one measured, benchmarks/README.md) and ``eager``
-on CUDA. ``precision="bf16-mixed"`` runs the convolutions in bfloat16 (autocast), for CPUs with bf16
-matrix units and for GPUs; its outputs differ from float32 by ~1e-3 of the width, so it is opt-in.
+``auto`` is :data:`CPU_BACKEND` on a CPU and ``eager`` on CUDA. ``precision="bf16-mixed"`` runs the
+convolutions in bfloat16 (autocast), for CPUs with bf16 matrix units and for GPUs; its outputs differ
+from float32 by ~1e-3 of the width, so it is opt-in.
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ from undemon.config import DEVICES, INFERENCE_BACKENDS, INFERENCE_PRECISIONS
 from undemon.errors import ConfigError, UndemonError
 from undemon.geometry import disp_to_depth
 
-#: The ``auto`` backend on a CPU: the fastest float32 one end to end in benchmarks/README.md (``compile``
-#: is faster per batch, but its build costs more than it saves over the Eigen split; ``jit`` is slower).
+#: The ``auto`` backend on a CPU: the fastest float32 one end to end (``compile`` runs a batch faster, but
+#: its build costs more than it saves over an Eigen split; ``jit`` is slower; benchmarks/README.md).
 CPU_BACKEND = "eager"
 #: Largest accepted ``|Δ|`` of a prepared DispNet's finest disparity (fraction of the width) against the
 #: plain network, checked when it is built.

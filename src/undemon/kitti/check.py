@@ -10,8 +10,8 @@ What a line references (paths from :mod:`undemon.kitti.layout`):
   and ``<date>/calib_velo_to_cam.txt``, KITTI 2015 ``disp_noc_0/NNNNNN_10.png``, odometry
   ``poses/XX.txt``.
 
-Existence comes from one listing per folder, not one ``stat`` per file, so the 45,200-line
-``eigen_full`` training list is checked in about a second.
+Existence comes from one listing per folder, not one ``stat`` per file, so checking a list as long as
+the 45,200-line ``eigen_full`` training list stays cheap.
 """
 
 from __future__ import annotations

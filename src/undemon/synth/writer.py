@@ -90,7 +90,7 @@ from undemon.synth.rig import (
     velo_to_cam_entries,
 )
 
-#: 2: the KITTI 2015 tree moved from ``stereo_2015/`` to ``kitti_stereo/`` (one name per data mode).
+#: Version of the small world's layout: :func:`generate` refuses a world written with another one.
 FORMAT_VERSION = 2
 #: Format of the KITTI-shaped world's manifest (``kind: kitti``).
 KITTI_FORMAT_VERSION = 1
