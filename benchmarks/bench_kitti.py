@@ -193,7 +193,7 @@ def eigen_697_case(tmp: str, workers: int, render_scale: float) -> dict[str, Any
     )
     generation = time.perf_counter() - started
     torch.manual_seed(0)
-    model = UnDEMoN(model={"name": "d", "nets": ["dispnet"]}, height=64, width=192, num_frames=1)
+    model = UnDEMoN(model=bc.data_config("default", 64, 192, 1, "d")[1], height=64, width=192, num_frames=1)
     ckpt = Path(tmp) / "d_64x192.ckpt"
     torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams)}, ckpt)
     out_dir = Path(tmp) / "eval697"

@@ -334,56 +334,65 @@ def train_case(
 
 # ----------------------------------------------------------------------------------------- losses
 def loss_case(
-    height: int, width: int, batch: int, repeats: int, threads: int | None = None
+    height: int, width: int, batch: int, repeats: int, threads: int | None = None, model_name: str = "d_dis_p"
 ) -> dict[str, Any]:
-    """Forward + backward of each loss function / warp of ``compute_losses`` at its scale-0 shapes (a
-    spawned child runs this), with how many such calls one ``d_dis_p`` step makes in scale-0 units.
+    """Forward + backward of each loss term the recipe's ``model_name`` lists (``model.loss.terms``), on
+    the nets' outputs of one step (a spawned child runs this): where the step's time beyond the bare
+    nets goes.
 
-    Shapes are those of the stacked stereo views (``2B``); a term over the 4 scales costs about
-    ``1 + 1/4 + 1/16 + 1/64 ≈ 1.33`` scale-0 calls. Per step: L2ap one unmasked appearance call, L1ap
-    (out-of-view mask) and L3ap (two sources of ``B``) two masked ones, one smoothness, one left-right
-    consistency, one stereo warp, one inverse warp of the ``B·2`` sources, two image pyramids (targets,
-    sources; all levels in one call).
+    The nets' outputs (disparities, DISNet's images, PoseNet's poses) are computed once and fed to every
+    repeat as leaf tensors, so a term's figure is its own work: its warps, maps, reductions and their
+    backward (the target pyramid of :class:`~undemon.terms.LossInputs` included). Each term runs once
+    per step, so its time is its time per step.
     """
     import torch
 
-    from undemon.geometry import image_pyramid, in_view_mask, inverse_warp, pose_vec_to_mat, warp_horizontal
-    from undemon.losses import appearance_loss, lr_consistency_loss, smoothness_loss
+    from undemon.model import UnDEMoN
+    from undemon.terms import LossInputs
 
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(0)
-    n, b = 2 * batch, batch
-    images = torch.rand(n, 3, height, width)
-    estimate = (images + 0.1 * torch.randn_like(images)).clamp(0, 1).requires_grad_()
-    disp = (0.02 + 0.05 * torch.rand(n, 1, height, width)).requires_grad_()
-    mask = in_view_mask(-disp.detach())
+    _, model_cfg, _ = bc.data_config("default", height, width, batch, model_name)
+    model = UnDEMoN(model=model_cfg, height=height, width=width, num_frames=3)
+    g = torch.Generator().manual_seed(0)
+    left = torch.rand(batch, 3, height, width, generator=g)
     k = torch.tensor([[0.58 * width, 0.0, width / 2], [0.0, 1.92 * height, height / 2], [0.0, 0.0, 1.0]])
-    pose = pose_vec_to_mat(0.01 * torch.randn(n, 6))
-    depth = (10 + 20 * torch.rand(n, 1, height, width)).requires_grad_()
-    scales = 1 + 1 / 4 + 1 / 16 + 1 / 64
-
-    def backward(out: Any) -> None:
-        (out if out.dim() == 0 else out.mean()).backward()
-
-    cases: dict[str, tuple[Any, float]] = {
-        "appearance_loss": (lambda: backward(appearance_loss(images, estimate)), scales),
-        "appearance_loss (masked)": (
-            lambda: backward(appearance_loss(images, estimate, mask=mask)),
-            2 * scales,
-        ),
-        "smoothness_loss": (lambda: backward(smoothness_loss(disp, images)), scales),
-        "lr_consistency_loss": (lambda: backward(lr_consistency_loss(disp[:b], disp[b:])), scales),
-        "warp_horizontal": (lambda: backward(warp_horizontal(images, -disp)), scales),
-        # As in L3ap: the gradient flows into the depth (the sources are images).
-        "inverse_warp": (lambda: backward(inverse_warp(images, depth, pose, k.expand(n, 3, 3))[0]), scales),
-        "image_pyramid (no grad)": (lambda: image_pyramid(images, 4), 2.0),
+    step = {
+        "left": left,
+        "right": torch.roll(left, -2, dims=-1),
+        "sources": (left[:, None] + 0.05 * torch.rand(batch, 2, 3, height, width, generator=g)).clamp(0, 1),
+        "K": k.expand(batch, 3, 3).clone(),
+        "baseline": torch.full((batch,), 0.54),
     }
-    out: dict[str, Any] = {"size": [height, width], "batch": batch, "functions": {}}
-    for name, (fn, calls) in cases.items():
-        timing = bc.time_calls(fn, repeats=repeats, warmup=1)
-        out["functions"][name] = {**timing.summary(), "calls_per_step": calls}
+    with torch.no_grad():
+        outputs = {name: net(_net_input(name, step, model)) for name, net in model.nets().items()}
+
+    def leaf(value: Any) -> Any:
+        return tuple(leaf(v) for v in value) if isinstance(value, tuple) else value.clone().requires_grad_()
+
+    def one_term(term: Any, weight: float) -> None:
+        nets = {name: (lambda _x, out=leaf(out): out) for name, out in outputs.items()}
+        (weight * term(LossInputs(nets, step, model.cfg.loss.num_scales, model.photometric))).backward()
+
+    out: dict[str, Any] = {"size": [height, width], "batch": batch, "model": model_name, "terms": {}}
+    for name, (weight, term) in model.loss_terms.items():
+        timing = bc.time_calls(lambda term=term, weight=weight: one_term(term, weight), repeats=repeats, warmup=1)
+        out["terms"][name] = timing.summary()
     return out
+
+
+def _net_input(name: str, step: dict[str, Any], model: Any) -> Any:
+    """A net's input in a training step of ``model`` (DISNet's disparity channel from a constant)."""
+    import torch
+
+    left, right = step["left"], step["right"]
+    if name == "dispnet":
+        return left
+    if name == "disnet":
+        disp = torch.full_like(left[:, :1], model.cfg.init_disp or 0.03)
+        return torch.cat((torch.cat((right, disp), 1), torch.cat((left, disp), 1)))
+    return torch.cat((left, step["sources"].flatten(1, 2)), dim=1)
 
 
 # -------------------------------------------------------------------------------------------- run
@@ -519,17 +528,9 @@ def tables(result: dict[str, Any]) -> list[bc.Table]:
             continue
         out.append(
             bc.Table(
-                f"Loss functions at scale 0, {key} (forward + backward, median)",
-                ["function", "ms", "scale-0 calls per d_dis_p step", "ms per step"],
-                [
-                    [
-                        name,
-                        f["median_s"] * 1e3,
-                        f["calls_per_step"],
-                        f["median_s"] * 1e3 * f["calls_per_step"],
-                    ]
-                    for name, f in part["functions"].items()
-                ],
+                f"Loss terms of {part['model']}, {key}, every scale (forward + backward per step, median)",
+                ["term", "ms per step", "n"],
+                [[name, f["median_s"] * 1e3, f["n"]] for name, f in part["terms"].items()],
             )
         )
     return out

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from model_configs import model_dict
 from PIL import Image
 from torch.utils.data import DataLoader, Dataset
 from train_cli import REPO_ROOT, finish, start, train_cmd
@@ -162,7 +163,7 @@ def _d_checkpoint(path: Path) -> Path:
     from undemon.model import UnDEMoN
 
     torch.manual_seed(0)
-    model = UnDEMoN(model={"name": "d", "nets": ["dispnet"]}, height=64, width=128, num_frames=1)
+    model = UnDEMoN(model=model_dict("d"), height=64, width=128, num_frames=1)
     torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams)}, path)
     return path
 

@@ -72,24 +72,30 @@ def test_every_group_option_composes(compose_train, group: str) -> None:
         assert isinstance(to_dataclass(cfg.data, DataConfig), DataConfig)
 
 
-def test_the_three_ablations_differ_only_in_name_and_nets(compose_train) -> None:
-    # Every loss weight, optimizer and metric setting comes from one place (the schema), so the three
-    # rows of the paper's Table 1 compare nets and nothing else.
+def test_the_three_ablations_differ_only_in_name_nets_and_the_terms_of_those_nets(compose_train) -> None:
+    # Each ablation extends the previous one by its net and that net's term; every shared term, weight,
+    # optimizer and metric setting comes from one place, so the rows of the paper's Table 1 compare the
+    # nets and their terms and nothing else.
     models = {}
     for option in ("d", "d_dis", "d_dis_p"):
         cfg = OmegaConf.to_container(compose_train(f"model={option}").model, resolve=True)
         assert cfg.pop("name") == option
-        models[option] = (cfg.pop("nets"), cfg)
-    assert [nets for nets, _ in models.values()] == [
+        models[option] = (cfg.pop("nets"), cfg["loss"].pop("terms"), cfg)
+    assert [nets for nets, _, _ in models.values()] == [
         ["dispnet"],
         ["dispnet", "disnet"],
         ["dispnet", "disnet", "posenet"],
     ]
-    rest = [rest for _, rest in models.values()]
+    terms = [terms for _, terms, _ in models.values()]
+    assert list(terms[0]) == ["L1ap", "Lds", "Llr"]
+    assert terms[1] == {**terms[0], "L2ap": terms[1]["L2ap"]}
+    assert terms[2] == {**terms[1], "L3ap": terms[2]["L3ap"]}
+    rest = [rest for _, _, rest in models.values()]
     assert rest[0] == rest[1] == rest[2]
-    # ... and the YAML files state nothing but those two keys.
+    # ... and the YAML files state nothing but those keys.
     for option in ("d", "d_dis", "d_dis_p"):
-        assert set(OmegaConf.load(CONF / "model" / f"{option}.yaml")) == {"name", "nets"}
+        written = OmegaConf.load(CONF / "model" / f"{option}.yaml")
+        assert set(written) - {"defaults"} == {"name", "nets", "loss"} and set(written.loss) == {"terms"}
 
 
 def test_default_is_the_full_model_on_the_default_synthetic_world(compose_train) -> None:
@@ -105,8 +111,9 @@ def test_default_is_the_full_model_on_the_default_synthetic_world(compose_train)
     assert list(cfg.model.optim.betas) == [0.9, 0.99]
     assert list(cfg.model.optim.milestones) == [0.6, 0.8] and cfg.model.optim.gamma == 0.5
     loss = cfg.model.loss
-    assert (loss.lambda_ap1, loss.lambda_ap2, loss.lambda_ap3, loss.lambda_lr) == (1.0, 1.0, 1.0, 1.0)
-    assert loss.lambda_ds == 0.1 and loss.num_scales == 4
+    weights = {name: term.weight for name, term in loss.terms.items()}
+    assert weights == {"L1ap": 1.0, "L2ap": 1.0, "L3ap": 1.0, "Lds": 0.1, "Llr": 1.0}
+    assert loss.num_scales == 4 and loss.terms.L3ap.form == "paper"
     validate_train_config(cfg)
 
 
@@ -135,7 +142,7 @@ def test_smoke_uses_the_tiny_world(compose_train) -> None:
 @pytest.mark.parametrize(
     "override",
     [
-        "model.loss.lambda_lr_typo=1",
+        "model.loss.alpha_typo=1",
         "data.hieght=64",
         "trainer.max_step=10",
         "model.optimm.lr=1",

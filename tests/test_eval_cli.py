@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from model_configs import model_dict
 from oracles import ORACLE, DisparityOracle
 from PIL import Image
 from torch import Tensor, nn
@@ -193,9 +194,7 @@ def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from undemon.model import UnDEMoN
 
     torch.manual_seed(0)
-    model = UnDEMoN(
-        model={"name": "d", "nets": ["dispnet"]}, height=MODEL_SIZE[0], width=MODEL_SIZE[1], num_frames=1
-    )
+    model = UnDEMoN(model=model_dict("d"), height=MODEL_SIZE[0], width=MODEL_SIZE[1], num_frames=1)
     path = tmp_path_factory.mktemp("ckpt") / "last.ckpt"
     torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams)}, path)
     return path
@@ -279,10 +278,7 @@ def pose_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from undemon.model import UnDEMoN
 
     torch.manual_seed(1)
-    nets = ["dispnet", "disnet", "posenet"]
-    model = UnDEMoN(
-        model={"name": "d_dis_p", "nets": nets}, height=MODEL_SIZE[0], width=MODEL_SIZE[1], num_frames=3
-    )
+    model = UnDEMoN(model=model_dict("d_dis_p"), height=MODEL_SIZE[0], width=MODEL_SIZE[1], num_frames=3)
     path = tmp_path_factory.mktemp("ckpt") / "d_dis_p.ckpt"
     torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams)}, path)
     return path

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from model_configs import model_dict
 
 from undemon.eval.pose import (
     kitti_relative_errors,
@@ -158,7 +159,7 @@ def odometry_checkpoint(tmp_path_factory: pytest.TempPathFactory, tiny_dataset: 
 
     torch.manual_seed(0)
     data = {"root": str(tiny_dataset), "synthetic": {"preset": "tiny", "seed": 0}, "num_frames": 3}
-    model = UnDEMoN(model={"name": "d_dis_p"}, height=64, width=192, num_frames=3, data=data)
+    model = UnDEMoN(model=model_dict("d_dis_p"), height=64, width=192, num_frames=3, data=data)
     path = tmp_path_factory.mktemp("odom_ckpt") / "last.ckpt"
     torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams)}, path)
     return path

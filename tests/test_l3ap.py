@@ -6,10 +6,11 @@ import functools
 
 import pytest
 import torch
+from model_configs import model_config
 
-from undemon.config import LossConfig, ModelConfig
 from undemon.errors import ConfigError
 from undemon.geometry import image_pyramid
+from undemon.losses import appearance_loss
 from undemon.model import UnDEMoN
 
 H, W = 64, 64
@@ -19,7 +20,13 @@ H, W = 64, 64
 def _model(l3ap: str, num_frames: int) -> UnDEMoN:
     torch.manual_seed(0)
     # No DISNet: L3ap does not depend on it, and the tests run twice as fast without it.
-    cfg = ModelConfig(nets=["dispnet", "posenet"], init_disp=0.03, loss=LossConfig(l3ap=l3ap))
+    cfg = model_config(
+        "d_dis_p",
+        "model.nets=[dispnet,posenet]",
+        "~model.loss.terms.L2ap",
+        f"model.loss.terms.L3ap.form={l3ap}",
+        init_disp=0.03,
+    )
     return UnDEMoN(cfg, height=H, width=W, num_frames=num_frames)
 
 
@@ -55,20 +62,18 @@ def l3ap(model: UnDEMoN, batch: dict) -> torch.Tensor:
 def reference_l3ap(model: UnDEMoN, batch: dict, sources: list[int], masked: bool) -> torch.Tensor:
     """L3ap recomputed from the pieces: Σ_scales Σ_sources appearance(I_t, warp(source)) (+ mask)."""
     with torch.no_grad():
-        disps = [d[:, 0:1] for d in model.dispnet(batch["left"])]
-        targets = image_pyramid(batch["left"], len(disps))
-        warped, valid, n_src = model._temporal_warp(batch, disps, len(disps))
+        inputs = model.loss_inputs(batch)
+        targets = image_pyramid(batch["left"], inputs.num_scales)
         total = torch.zeros(())
-        b = batch["left"].shape[0]
-        for s in range(len(disps)):
-            w_s, v_s = warped[s].unflatten(0, (b, n_src)), valid[s].unflatten(0, (b, n_src))
+        for s in range(inputs.num_scales):
+            w_s, v_s = inputs.temporal(s)
             for i in sources:
-                total = total + model._appearance(targets[s], w_s[:, i], mask=v_s[:, i] if masked else None)
+                total = total + appearance_loss(targets[s], w_s[:, i], mask=v_s[:, i] if masked else None)
     return total
 
 
-def test_the_paper_form_is_the_default_and_uses_t_plus_1_unmasked() -> None:
-    assert LossConfig().l3ap == "paper"
+def test_the_paper_form_is_the_shipped_one_and_uses_t_plus_1_unmasked() -> None:
+    assert model_config("d_dis_p").loss.terms["L3ap"]["form"] == "paper"
     model, batch = make_model(), make_batch()
     paper = l3ap(model, batch)
     # Sources are ordered t-1, t+1: the paper's term is source 1 alone, every pixel averaged.
@@ -133,5 +138,5 @@ def test_a_batch_without_any_real_source_trains_without_a_temporal_term() -> Non
 
 
 def test_an_unknown_form_is_a_config_error() -> None:
-    with pytest.raises(ConfigError, match=r"model\.loss\.l3ap"):
-        UnDEMoN(ModelConfig(loss=LossConfig(l3ap="t+1")), height=H, width=W, num_frames=3)
+    with pytest.raises(ConfigError, match=r"model\.loss\.terms\.L3ap'.*form must be one of"):
+        UnDEMoN(model_config("d_dis_p", "model.loss.terms.L3ap.form=t+1"), height=H, width=W, num_frames=3)

@@ -10,13 +10,17 @@ import torch.nn.functional as F
 
 from undemon.geometry import warp_horizontal
 from undemon.losses import (
+    LossMap,
     appearance_loss,
-    box_mean3x3,
+    appearance_maps,
     charbonnier,
     lr_consistency_loss,
+    lr_consistency_maps,
     smoothness_loss,
+    smoothness_maps,
     smoothness_weight,
     ssim,
+    sum_of_means,
 )
 
 C1, C2 = 0.01**2, 0.03**2
@@ -47,19 +51,24 @@ def test_charbonnier_hand_values() -> None:
 # ------------------------------------------------------------------------------------------ ssim
 
 
-def test_box_mean_hand_value_and_equals_average_pooling_with_its_gradient() -> None:
-    ramp = torch.arange(20, dtype=torch.float32).view(1, 1, 4, 5)
-    # Window centred on (1, 1): rows 0-2, columns 0-2 of the ramp 5·y + x -> mean 5·1 + 1 = 6.
-    assert box_mean3x3(ramp)[0, 0, 0, 0].item() == pytest.approx(6.0)
-    assert box_mean3x3(ramp).shape == (1, 1, 2, 3)
-    x = texture(2, 3, 9, 13).requires_grad_()
-    weights = torch.rand(2, 3, 7, 11)
-    ours = box_mean3x3(x)
-    pooled = torch.nn.functional.avg_pool2d(x, kernel_size=3, stride=1)
-    torch.testing.assert_close(ours, pooled)
-    (g_ours,) = torch.autograd.grad((ours * weights).sum(), x)
-    (g_pooled,) = torch.autograd.grad((pooled * weights).sum(), x)
-    torch.testing.assert_close(g_ours, g_pooled)
+def test_ssim_equals_the_average_pooling_formula_with_its_gradient() -> None:
+    """The window-sum SSIM against monodepth's formula with 3x3 average pooling (the reference)."""
+    x = texture(2, 3, 9, 13).double().requires_grad_()
+    y = (0.8 * texture(2, 3, 9, 13).flip(-1) + 0.1).double().requires_grad_()
+
+    def pooled(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        mean = lambda t: F.avg_pool2d(t, kernel_size=3, stride=1)
+        mu_a, mu_b = mean(a), mean(b)
+        var_a, var_b, cov = mean(a * a) - mu_a**2, mean(b * b) - mu_b**2, mean(a * b) - mu_a * mu_b
+        return (2 * mu_a * mu_b + C1) * (2 * cov + C2) / ((mu_a**2 + mu_b**2 + C1) * (var_a + var_b + C2))
+
+    ours, reference = ssim(x, y), pooled(x, y)
+    torch.testing.assert_close(ours, reference, rtol=1e-10, atol=1e-12)
+    weights = torch.rand(2, 3, 7, 11, dtype=torch.float64)
+    got = torch.autograd.grad((ours * weights).sum(), (x, y))
+    expected = torch.autograd.grad((reference * weights).sum(), (x, y))
+    for a, e in zip(got, expected, strict=True):
+        torch.testing.assert_close(a, e, rtol=1e-10, atol=1e-12)
 
 
 def test_ssim_of_identical_images_is_one() -> None:
@@ -351,3 +360,110 @@ def test_smoothness_backward_equals_autograd_of_the_composition() -> None:
         torch.testing.assert_close(got, expected, rtol=rtol, atol=atol)
     with pytest.raises(ValueError, match="without gradient"):
         smoothness_loss(disp, img.requires_grad_())
+
+
+# --------------------------------------------------------------------------------------- maps
+
+
+def test_appearance_maps_have_the_target_size_and_their_means_are_the_loss() -> None:
+    x, y, mask = _pair(torch.float64)
+    for m in (None, mask):
+        ssim_map, l1_map = appearance_maps(x, y, mask=m)
+        assert ssim_map.value.shape == l1_map.value.shape == (2, 1, 9, 12)
+        assert ssim_map.weight is not None and ssim_map.weight.shape[-2:] == (9, 12)
+        # "valid" padding: no full window on the 1-px border, so it never counts.
+        border = torch.ones(9, 12, dtype=torch.bool)
+        border[1:-1, 1:-1] = False
+        assert (ssim_map.weight[..., border] == 0).all()
+        torch.testing.assert_close(sum_of_means((ssim_map, l1_map)), composed_appearance(x, y, mask=m))
+
+
+def test_appearance_map_value_at_a_pixel_is_its_window_and_channel_mean() -> None:
+    x, y, _ = _pair(torch.float64)
+    ssim_map, l1_map = appearance_maps(x, y, alpha=0.85)
+    dssim = ((1.0 - ssim(x, y)) / 2.0).clamp(0.0, 1.0)
+    torch.testing.assert_close(ssim_map.value[0, 0, 4, 5], 0.85 * charbonnier(dssim[0, :, 3, 4]).mean())
+    torch.testing.assert_close(
+        l1_map.value[1, 0, 0, 0], 0.15 * charbonnier(x[1, :, 0, 0] - y[1, :, 0, 0]).mean()
+    )
+
+
+def test_a_per_pixel_reduction_of_the_maps_gets_exact_gradients() -> None:
+    """A reduction other than the mean (here a per-pixel minimum over two estimates, monodepth2's)
+    differentiates through the hand-written backward exactly as through the composition."""
+    x, y, _ = _pair(torch.float64)
+    z = (y.detach() * 0.9 + 0.05).requires_grad_()
+
+    def per_pixel_min(maps_a, maps_b):
+        err_a = maps_a[0].value + maps_a[1].value
+        err_b = maps_b[0].value + maps_b[1].value
+        return LossMap(torch.minimum(err_a, err_b), maps_a[0].weight).mean()
+
+    fused = per_pixel_min(appearance_maps(x, y), appearance_maps(x, z))
+    assert torch.autograd.gradcheck(
+        lambda a, b, c: per_pixel_min(appearance_maps(a, b), appearance_maps(a, c)), (x, y, z)
+    )
+    assert torch.isfinite(fused)
+
+
+def test_loss_map_mean_weights_and_masks() -> None:
+    value = torch.arange(8, dtype=torch.float32).view(2, 1, 2, 2)
+    assert LossMap(value).mean().item() == pytest.approx(3.5)
+    weight = torch.zeros(2, 1, 2, 2)
+    weight[0, 0, 0, 0] = weight[1, 0, 1, 1] = 1.0
+    assert LossMap(value, weight).mean().item() == pytest.approx((0 + 7) / 2)
+    assert LossMap(value).masked(weight).mean().item() == pytest.approx(3.5)
+    assert LossMap(value, weight).masked(torch.zeros_like(weight)).mean().item() == 0.0
+
+
+def test_smoothness_and_lr_maps_means_are_the_losses() -> None:
+    g = torch.Generator().manual_seed(3)
+    img = torch.rand(2, 3, 8, 10, generator=g)
+    disp = 0.1 * torch.rand(2, 1, 8, 10, generator=g)
+    x_map, y_map = smoothness_maps(disp, img)
+    assert x_map.value.shape == y_map.value.shape == (2, 1, 8, 10)
+    assert (x_map.weight[..., -1] == 0).all() and (y_map.weight[..., -1, :] == 0).all()
+    torch.testing.assert_close(sum_of_means((x_map, y_map)), composed_smoothness(disp, img))
+    d_l, d_r = disp, 0.1 * torch.rand(2, 1, 8, 10, generator=g)
+    lr = lr_consistency_maps(d_l, d_r)
+    assert lr.value.shape == (4, 1, 8, 10)
+    torch.testing.assert_close(2.0 * lr.mean(), lr_consistency_loss(d_l, d_r))
+
+
+# -------------------------------------------------------------------------- no NaN at SSIM zeros
+
+
+def _cancelling_window(factor: str, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    """A 3x3 pair in which the SSIM numerator factor ``A1`` or ``A2`` (`_ssim_terms`) is exactly 0.
+
+    x is one 1 among zeros, y one value v at the same pixel among zeros (window sums ``Sx = 1``,
+    ``Sy = Sxy = v``): ``A1 = 81C1 + 2v`` vanishes for ``v = -81C1/2`` and ``A2 = 81C2 + 16v`` for
+    ``v = -81C2/16``, exactly, since the halvings are exact in floating point. A negative v is what
+    DISNet's unbounded output gives; anti-correlated image windows cancel ``A2`` the same way."""
+    c = torch.tensor(81 * (C1 if factor == "A1" else C2), dtype=dtype)
+    x = torch.zeros(1, 1, 3, 3, dtype=dtype)
+    x[0, 0, 1, 1] = 1.0
+    y = torch.zeros(1, 1, 3, 3, dtype=dtype)
+    y[0, 0, 1, 1] = -c / 2 if factor == "A1" else -c / 16
+    return x, y
+
+
+@pytest.mark.parametrize("factor", ["A1", "A2"])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_appearance_gradient_is_finite_where_an_ssim_numerator_factor_vanishes(
+    factor: str, dtype: torch.dtype
+) -> None:
+    """The cause of the NaN on one repeated pair (docs/results.md): a window's SSIM numerator factor is
+    exactly 0; the loss is finite there, and so must be its gradient (the backward divides by the SSIM
+    denominators only, which are at least 81·C)."""
+    from undemon.losses import _ssim_terms
+
+    x, y = _cancelling_window(factor, dtype)
+    terms = _ssim_terms(x, y)
+    assert terms[3 if factor == "A1" else 4].item() == 0.0
+    y.requires_grad_()
+    loss = appearance_loss(x, y)
+    (grad,) = torch.autograd.grad(loss, y)
+    assert torch.isfinite(loss) and torch.isfinite(grad).all()
+    (expected,) = torch.autograd.grad(composed_appearance(x, y), y)
+    torch.testing.assert_close(grad, expected, rtol=1e-4, atol=1e-6)

@@ -10,9 +10,10 @@ import pytest
 import torch
 from lightning.pytorch import Trainer
 from lightning.pytorch.loggers import Logger
+from model_configs import model_config
 from torch.utils.data import DataLoader, Dataset
 
-from undemon.config import LossConfig, ModelConfig, OptimConfig
+from undemon.config import OptimConfig
 from undemon.errors import ConfigError, UndemonError
 from undemon.geometry import image_pyramid
 from undemon.model import NonFiniteLossError, StepDecay, UnDEMoN
@@ -21,8 +22,9 @@ H, W = 64, 64
 NETS = {"d": ["dispnet"], "d_dis": ["dispnet", "disnet"], "d_dis_p": ["dispnet", "disnet", "posenet"]}
 
 
-def make_model(name: str = "d_dis_p", num_frames: int = 3, **kwargs) -> UnDEMoN:
-    cfg = ModelConfig(name=name, nets=list(NETS[name]), init_disp=0.03, **kwargs)
+def make_model(name: str = "d_dis_p", *overrides: str, num_frames: int = 3, **fields) -> UnDEMoN:
+    """A shipped ablation (``conf/model/<name>.yaml``) with Hydra ``overrides`` and ``fields`` replaced."""
+    cfg = model_config(name, *overrides, init_disp=0.03, **fields)
     return UnDEMoN(cfg, height=H, width=W, num_frames=num_frames)
 
 
@@ -131,8 +133,8 @@ def test_total_loss_reaches_every_parameter_of_the_three_nets() -> None:
         assert norm > 0, net
 
 
-def test_lambda_weights_switch_terms() -> None:
-    model = make_model("d_dis", loss=LossConfig(lambda_ap2=0.0))
+def test_term_weights_switch_terms() -> None:
+    model = make_model("d_dis", "model.loss.terms.L2ap.weight=0.0")
     _, logs = model.compute_losses(make_batch())
     assert float(logs["L2ap"]) == 0.0
 
@@ -168,14 +170,13 @@ def test_temporal_warp_with_identity_motion_reproduces_the_source() -> None:
     _constant_disparity(model, 0.05)
     batch = make_batch(b=2)
     model.posenet.forward = lambda x: torch.zeros(x.shape[0], 2, 6)  # type: ignore[method-assign]
-    disps = [torch.full((2, 1, H // 2**s, W // 2**s), 0.05) for s in range(4)]
-    warped, valid, n_src = model._temporal_warp(batch, disps, 4)
-    assert n_src == 2
+    inputs = model.loss_inputs(batch)
     sources = batch["sources"].flatten(0, 1)
     for s, src in enumerate(image_pyramid(sources, 4)):
-        assert warped[s].shape == src.shape
-        assert valid[s].float().mean() > 0.9
-        assert torch.allclose(warped[s] * valid[s], src * valid[s], atol=1e-4)
+        warped, valid = (t.flatten(0, 1) for t in inputs.temporal(s))
+        assert warped.shape == src.shape
+        assert valid.float().mean() > 0.9
+        assert torch.allclose(warped * valid, src * valid, atol=1e-4)
 
 
 @pytest.mark.parametrize("name", ["d", "d_dis", "d_dis_p"])
@@ -401,7 +402,7 @@ def test_out_of_view_mask_leaves_the_left_strip_out_of_l1ap() -> None:
     torch.manual_seed(0)
     losses = {}
     for masked in (False, True):
-        model = make_model("d", loss=LossConfig(mask_out_of_view=masked))
+        model = make_model("d", f"model.loss.terms.L1ap.mask_out_of_view={masked}")
         _constant_disparity(model, 0.125)  # 8 of the 64 columns
         batch = make_batch(b=1)
         clean = model.compute_losses(batch)[1]["L1ap"]

@@ -17,6 +17,7 @@ import torch
 from hydra import compose, initialize
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
+from model_configs import model_dict
 from omegaconf import DictConfig
 from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
 from tensorboard.plugins.hparams import plugin_data_pb2
@@ -135,7 +136,7 @@ def test_fine_tuning_loads_the_shared_nets_and_lists_the_fresh_ones(
 
     ckpt = finished_run[0] / "checkpoints" / "last.ckpt"
     state, _ = load_checkpoint(ckpt)
-    model = UnDEMoN(model={"name": "d_dis_p"}, height=64, width=128)
+    model = UnDEMoN(model=model_dict("d_dis_p"), height=64, width=128)
     loaded, fresh = load_net_weights(model.nets(), state, ckpt)
     assert loaded == ["dispnet"] and fresh == {
         "disnet": "not in the checkpoint",
@@ -143,7 +144,7 @@ def test_fine_tuning_loads_the_shared_nets_and_lists_the_fresh_ones(
     }
     assert all(torch.equal(v, state[f"dispnet.{k}"]) for k, v in model.dispnet.state_dict().items())
     # A net whose shapes differ (a 2-frame PoseNet takes 6 input channels, not 9) starts fresh, untouched.
-    other = UnDEMoN(model={"name": "d_dis_p"}, height=64, width=128, num_frames=2)
+    other = UnDEMoN(model=model_dict("d_dis_p"), height=64, width=128, num_frames=2)
     before = {k: v.clone() for k, v in other.posenet.state_dict().items()}
     full = {**state, **{f"posenet.{k}": v for k, v in model.posenet.state_dict().items()}}
     loaded, fresh = load_net_weights(other.nets(), full, ckpt)

@@ -10,7 +10,8 @@ data:
 model:
   init_disp: 0.05
   loss:
-    mask_out_of_view: true
+    terms:
+      L1ap: {mask_out_of_view: true}
   optim:
     lr: 1.0e-3
     fused: true

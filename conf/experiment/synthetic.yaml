@@ -16,7 +16,8 @@ data:
 model:
   init_disp: 0.03  # disparity starts at 0.03 of the width instead of 0.15, near the world's disparities
   loss:
-    mask_out_of_view: true  # L1ap leaves out pixels whose match falls outside the other view
+    terms:
+      L1ap: {mask_out_of_view: true}  # pixels whose match falls outside the other view do not count
   optim:
     lr: 1.0e-3     # 1e-3 instead of 1e-4: at 1e-4 the disparity hardly moves in a few hundred steps
     fused: true    # fused Adam: the same update in one kernel, faster on the CPU

@@ -25,5 +25,5 @@ hydra:
       n_startup_trials: 5   # random trials before TPE models the objective
     params:
       model.optim.lr: tag(log, interval(1e-4, 3e-3))
-      model.loss.lambda_ds: interval(0.02, 0.3)
+      model.loss.terms.Lds.weight: interval(0.02, 0.3)
       model.init_disp: choice(0.01, 0.03, 0.05)

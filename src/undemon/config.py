@@ -5,9 +5,10 @@ synthetic world, trainer, logger, paths), ``eval.py`` (:class:`EvalRunConfig` wi
 :class:`EvalConfig`), ``predict.py`` (:class:`PredictConfig`) and ``undemon-export``
 (:class:`ExportConfig`). Each primary YAML (``conf/train.yaml``, ``eval.yaml``, ``predict.yaml``) lists
 its schema first in its defaults list, so every group option and override is merged *into a typed
-node*: a misspelt key (``model.loss.lambda_lr_typo=1``, ``data.hieght=64``, ``eval.typo=1``) or a
-wrongly typed value fails at composition, before anything runs. ``callbacks`` is the one untyped mapping
-(each entry is an instantiable ``_target_`` node owned by ``conf/callbacks/``).
+node*: a misspelt key (``model.loss.alpha_typo=1``, ``data.hieght=64``, ``eval.typo=1``) or a
+wrongly typed value fails at composition, before anything runs. ``callbacks``, ``logger`` and
+``model.loss.terms`` are the untyped mappings: each entry is an instantiable ``_target_`` node (owned by
+``conf/callbacks/``, ``conf/logger/``, ``conf/model/``), checked when it is built.
 
 The entry points call :func:`register_configs` (schemas and the ``undemon_*`` resolvers) before Hydra
 composes; tests do the same in ``tests/conftest.py``.
@@ -33,7 +34,6 @@ from omegaconf.errors import OmegaConfBaseException
 from undemon.errors import ConfigError
 
 __all__ = [
-    "L3AP_FORMS",
     "NETS",
     "AugmentConfig",
     "CameraInfo",
@@ -63,36 +63,19 @@ NETS: tuple[str, ...] = ("dispnet", "disnet", "posenet")
 # --------------------------------------------------------------------------------------------- model
 @dataclass
 class LossConfig:
-    """Loss weights of the paper's eq. (losses); every term is summed over ``num_scales`` scales.
+    """The loss: the terms the model sums (``terms``) and the settings their maps share.
 
-    ``L = λ¹ap·L¹ap + λ²ap·L²ap + λ³ap·L³ap + Σ_s (λ_ds/2^s)·L_ds,s + λ_lr·L_lr`` where
-    ``L¹ap`` (bilinear sampler), ``L²ap`` (DISNet) and ``L_ds``, ``L_lr`` sum the left and right views.
+    ``terms`` maps a term's name (its TensorBoard tag ``train/<name>``) to an instantiable node with its
+    ``weight``: ``{L1ap: {_target_: undemon.terms.BilinearStereoAppearance, weight: 1.0}, ...}``
+    (:func:`undemon.terms.build_terms`). ``conf/model/*.yaml`` lists the paper's terms of each ablation;
+    a term of your own is one more entry (docs/extending.md).
     """
 
     num_scales: int = 4
-    lambda_ap1: float = 1.0  # bilinear-sampler (BIS) stereo reconstruction L1ap
-    lambda_ap2: float = 1.0  # DISNet stereo reconstruction L2ap (only with DISNet)
-    lambda_ap3: float = 1.0  # temporal reconstruction L3ap (only with PoseNet)
-    lambda_ds: float = 0.1  # smoothness base weight: scale s gets lambda_ds / 2^s (paper)
-    lambda_lr: float = 1.0  # left-right disparity consistency
-    alpha: float = 0.85  # SSIM weight of the appearance loss (L1 gets 1 - alpha)
+    alpha: float = 0.85  # SSIM weight of the appearance maps (L1 gets 1 - alpha)
     charb_alpha: float = 0.45  # generalised Charbonnier exponent
     charb_eps: float = 1e-3  # generalised Charbonnier epsilon
-    #: Leave out of L1ap the pixels whose match lies outside the other view (the left image's left strip
-    #: of width d_l·W, the right image's right strip), found with the disparity detached. The paper
-    #: (like monodepth) averages over every pixel; those pixels can only be matched against the sampler's
-    #: zero padding, which drags their disparity towards 0 (the dark strip at the left edge).
-    mask_out_of_view: bool = False
-    #: The temporal term L3ap. ``paper``: the paper's equation, one source ``I_{t+1}``, every pixel
-    #: averaged (no validity mask). ``all_sources_masked``: every source of the snippet (``t-1`` and
-    #: ``t+1`` for 3 frames), each averaged over the pixels whose warp lands inside the source image
-    #: (``inverse_warp``'s validity), the terms summed. Either way a source filled at a drive end
-    #: (``source_valid`` False) adds nothing.
-    l3ap: str = "paper"
-
-
-#: The forms of :attr:`LossConfig.l3ap`.
-L3AP_FORMS: tuple[str, ...] = ("paper", "all_sources_masked")
+    terms: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -797,11 +780,8 @@ def validate_model_config(
         raise ConfigError(
             f"{prefix}.loss.num_scales", f"must be 1..4 (the nets' outputs), got {loss.num_scales}"
         )
-    if loss.l3ap not in L3AP_FORMS:
-        raise ConfigError(f"{prefix}.loss.l3ap", f"must be one of {L3AP_FORMS}, got {loss.l3ap!r}")
-    for name in ("lambda_ap1", "lambda_ap2", "lambda_ap3", "lambda_ds", "lambda_lr", "charb_eps"):
-        if getattr(loss, name) < 0:
-            raise ConfigError(f"{prefix}.loss.{name}", f"must be >= 0, got {getattr(loss, name)}")
+    if loss.charb_eps < 0:
+        raise ConfigError(f"{prefix}.loss.charb_eps", f"must be >= 0, got {loss.charb_eps}")
     if not 0.0 <= loss.alpha <= 1.0:
         raise ConfigError(f"{prefix}.loss.alpha", f"must lie in [0, 1], got {loss.alpha}")
     if not 0.0 < model.max_disp:

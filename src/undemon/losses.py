@@ -1,17 +1,25 @@
-"""Training losses of UnDEMoN 2.0, as pure functions on tensors.
+"""Training losses of UnDEMoN 2.0 as per-pixel maps and their reductions (pure functions on tensors).
+
+Every photometric, smoothness and consistency loss is first a **map**: a :class:`LossMap` holding a
+per-pixel loss ``value: B,1,H,W`` at the size of its target and a ``weight`` saying where (and how much)
+each pixel counts; the scalar loss is a reduction of the maps (:meth:`LossMap.mean`). A loss with parts
+of different support, such as SSIM (defined at 3x3 window centres only, "valid" padding) and L1 (every
+pixel), returns one map per part, each with its own weight; its scalar is the sum of their means. So a
+new loss term can take a per-pixel minimum over sources, mask pixels or re-weight them before reducing
+(docs/extending.md).
 
 Following UnDEMoN v1, photometric and smoothness maps are wrapped in the generalised Charbonnier
-penalty ``ρ(x) = (x² + ε²)^α`` before averaging; ``ρ(0) = ε^(2α)`` (≈ 2e-3 for the defaults) is the
-floor such a term reaches at a perfect match. The left-right consistency term is the paper's plain L1
-(eq. for ``L_lr``), so a consistent disparity pair costs exactly 0.
+penalty ``ρ(x) = (x² + ε²)^α``; ``ρ(0) = ε^(2α)`` (≈ 2e-3 for the defaults) is the floor such a term
+reaches at a perfect match. The left-right consistency map is the paper's plain L1 (eq. for ``L_lr``),
+so a consistent disparity pair costs exactly 0.
 
-Per-scale weighting is left to the caller: losses are computed at one scale, and `smoothness_weight`
+Per-scale weighting is left to the caller: maps are computed at one scale, and `smoothness_weight`
 gives the paper's ``λ_ds = 0.1/2^s``.
 """
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -20,17 +28,57 @@ from torch import Tensor
 from undemon.geometry import PaddingMode, warp_horizontal
 
 __all__ = [
+    "LossMap",
     "appearance_loss",
-    "box_mean3x3",
+    "appearance_maps",
     "charbonnier",
     "lr_consistency_loss",
+    "lr_consistency_maps",
     "smoothness_loss",
+    "smoothness_maps",
     "smoothness_weight",
     "ssim",
+    "sum_of_means",
 ]
 
 SSIM_C1 = 0.01**2
 SSIM_C2 = 0.03**2
+
+
+class LossMap(NamedTuple):
+    """A per-pixel loss and where it counts.
+
+    Attributes:
+        value: ``B,1,H,W`` loss of each pixel.
+        weight: ``B,1,H,W`` (0/1 validity or soft weights, no gradient) or ``None``: every pixel counts
+            once.
+    """
+
+    value: Tensor
+    weight: Tensor | None = None
+
+    def mean(self) -> Tensor:
+        """``Σ value·weight / Σ weight`` (the plain mean without a weight); an all-zero weight gives 0
+        with zero gradient, not NaN."""
+        if self.weight is None:
+            return self.value.mean()
+        weight = self.weight.to(self.value.dtype).expand_as(self.value)
+        return (self.value * weight).sum() / weight.sum().clamp_min(1.0)
+
+    def masked(self, mask: Tensor | None) -> LossMap:
+        """The same map counting only where ``mask`` (``B,1,H,W``, bool or 0/1) is set as well."""
+        if mask is None:
+            return self
+        mask = mask.to(self.value.dtype)
+        return LossMap(self.value, mask if self.weight is None else self.weight * mask)
+
+
+def sum_of_means(maps: tuple[LossMap, ...] | list[LossMap]) -> Tensor:
+    """The scalar of a loss given as maps: the sum of each map's (weighted) mean."""
+    total = maps[0].mean()
+    for m in maps[1:]:
+        total = total + m.mean()
+    return total
 
 
 def charbonnier(x: Tensor, alpha: float = 0.45, eps: float = 1e-3) -> Tensor:
@@ -50,19 +98,9 @@ def _pad(x: Tensor, padding: Literal["valid", "reflect"]) -> Tensor:
     raise ValueError(f"padding must be 'valid' or 'reflect', got {padding!r}")
 
 
-def box_mean3x3(x: Tensor) -> Tensor:
-    """Mean over each 3x3 window, no padding: ``B,C,H,W`` -> ``B,C,H-2,W-2``.
-
-    Equal to ``F.avg_pool2d(x, 3, stride=1)`` (to float rounding) but written as separable sums of
-    shifted views, which is faster than pooling on the CPU and which ``torch.compile`` fuses with the
-    rest of SSIM into pointwise kernels.
-    """
-    rows = x[..., :, :-2] + x[..., :, 1:-1] + x[..., :, 2:]
-    return (rows[..., :-2, :] + rows[..., 1:-1, :] + rows[..., 2:, :]) * (1.0 / 9.0)
-
-
 def _box_sum3x3(x: Tensor) -> Tensor:
-    """Sum over each 3x3 window (`box_mean3x3` without the 1/9): ``B,C,H,W`` -> ``B,C,H-2,W-2``."""
+    """Sum over each 3x3 window, no padding, as separable sums of shifted views (faster than pooling on
+    the CPU): ``B,C,H,W`` -> ``B,C,H-2,W-2``."""
     rows = x[..., :, :-2] + x[..., :, 1:-1] + x[..., :, 2:]
     return rows[..., :-2, :] + rows[..., 1:-1, :] + rows[..., 2:, :]
 
@@ -71,8 +109,8 @@ def ssim(x: Tensor, y: Tensor, padding: Literal["valid", "reflect"] = "valid") -
     """SSIM index map with a 3x3 box window (monodepth), not the loss.
 
     ``SSIM = (2μxμy + C1)(2σxy + C2) / ((μx² + μy² + C1)(σx² + σy² + C2))`` with local means over 3x3
-    windows at stride 1 (`box_mean3x3`, monodepth's average pooling), ``σ² = E[x²] - μ²``,
-    ``σxy = E[xy] - μxμy``, ``C1 = 0.01²``, ``C2 = 0.03²`` (images in [0, 1]).
+    windows at stride 1 (monodepth's average pooling), ``σ² = E[x²] - μ²``, ``σxy = E[xy] - μxμy``,
+    ``C1 = 0.01²``, ``C2 = 0.03²`` (images in [0, 1]).
 
     Args:
         x, y: ``B,C,H,W`` images.
@@ -88,7 +126,7 @@ def ssim(x: Tensor, y: Tensor, padding: Literal["valid", "reflect"] = "valid") -
 
 
 def _ssim_terms(x: Tensor, y: Tensor) -> tuple[Tensor, ...]:
-    """SSIM map and the window sums its derivative needs: ``(S, Sx, Sy, A1, A2, B1, B2, A1·A2, B1·B2)``.
+    """SSIM map and the window sums its derivative needs: ``(S, Sx, Sy, A1, A2, B1, B2, B1·B2)``.
 
     Written with the 3x3 window *sums* ``Sx = 9μx``, ``Sy``, ``Sxy = 9E[xy]``, ``Sxx``, ``Syy``, which
     scales both factors of numerator and denominator by 81 and so leaves ``S`` unchanged:
@@ -108,8 +146,53 @@ def _ssim_terms(x: Tensor, y: Tensor) -> tuple[Tensor, ...]:
     b1 = torch.add(c1, p_xx + p_yy)
     a2 = torch.add(c2, n_xy, alpha=-2.0)
     b2 = torch.sub(c2, n_xx + n_yy)
-    num, den = a1 * a2, b1 * b2
-    return num / den, s_x, s_y, a1, a2, b1, b2, num, den
+    den = b1 * b2
+    return (a1 * a2) / den, s_x, s_y, a1, a2, b1, b2, den
+
+
+def appearance_maps(
+    target: Tensor,
+    estimate: Tensor,
+    alpha: float = 0.85,
+    charb_alpha: float = 0.45,
+    charb_eps: float = 1e-3,
+    mask: Tensor | None = None,
+) -> tuple[LossMap, LossMap]:
+    """The photometric reconstruction error as two per-pixel maps at the target's size: ``(ssim, l1)``.
+
+    - ``ssim``: ``α·ρ(clip((1-SSIM)/2, 0, 1))`` of the 3x3 window centred on each pixel (`ssim`'s
+      "valid" windows, monodepth's ``(1-SSIM)/2`` scaling keeps it in [0, 1]), averaged over the colour
+      channels. The 1-px border has no full window: weight 0 there (explicit zero padding of the map).
+      With ``mask``, a window counts only if all its 9 pixels are valid (one out-of-image pixel already
+      corrupts its statistics): the mask eroded with a 3x3 minimum.
+    - ``l1``: ``(1-α)·ρ(I - Ĩ)`` averaged over the colour channels, weight ``mask``.
+
+    `sum_of_means` of the two is the paper's appearance loss ``α·mean ρ(SSIM part) + (1-α)·mean ρ(|I-Ĩ|)``
+    (`appearance_loss`); identical images give exactly ``ρ(0) = charb_eps^(2·charb_alpha)``.
+
+    Args:
+        target: ``B,C,H,W`` real image ``I`` (``H, W >= 3``).
+        estimate: ``B,C,H,W`` reconstruction ``Ĩ``.
+        alpha: SSIM weight ``α_ap`` (the L1 part gets ``1 - α``).
+        charb_alpha, charb_eps: Charbonnier parameters, see `charbonnier`.
+        mask: optional ``B,1,H,W`` validity (bool or 0/1 float), e.g. from `inverse_warp`. No gradient
+            flows into it.
+
+    Returns:
+        Two :class:`LossMap` of ``B,1,H,W``, differentiable in ``target`` and ``estimate`` through one
+        hand-written backward (`_PhotometricMaps`).
+    """
+    ssim_value, l1_value = _PhotometricMaps.apply(target, estimate, alpha, charb_alpha, charb_eps)
+    border = target.new_zeros((1, 1, *target.shape[-2:]))
+    border[..., 1:-1, 1:-1] = 1.0
+    if mask is None:
+        ssim_weight, l1_weight = border, None
+    else:
+        mask = mask.to(target.dtype)
+        # 3x3 min-pool == erosion; as -max_pool(-m) since PyTorch has no min-pool.
+        ssim_weight = F.pad(-F.max_pool2d(-mask, kernel_size=3, stride=1), (1, 1, 1, 1))
+        l1_weight = mask
+    return LossMap(F.pad(ssim_value, (1, 1, 1, 1)), ssim_weight), LossMap(l1_value, l1_weight)
 
 
 def appearance_loss(
@@ -120,27 +203,9 @@ def appearance_loss(
     charb_eps: float = 1e-3,
     mask: Tensor | None = None,
 ) -> Tensor:
-    """Photometric reconstruction loss ``α·mean ρ(clip((1-SSIM)/2, 0, 1)) + (1-α)·mean ρ(|I - Ĩ|)``.
-
-    SSIM is the VALID 3x3 map of `ssim` (monodepth's ``(1-SSIM)/2`` scaling keeps the term in [0, 1]).
-    Identical images give exactly ``ρ(0) = charb_eps^(2·charb_alpha)``.
-
-    Args:
-        target: ``B,C,H,W`` real image ``I``.
-        estimate: ``B,C,H,W`` reconstruction ``Ĩ``.
-        alpha: SSIM weight ``α_ap`` (the L1 term gets ``1 - α``).
-        charb_alpha, charb_eps: Charbonnier parameters, see `charbonnier`.
-        mask: optional ``B,1,H,W`` validity (bool or 0/1 float), e.g. from `inverse_warp`; both terms
-            then average over valid pixels only (broadcast over channels). For the SSIM term the mask
-            is eroded with a 3x3 minimum to the ``H-2,W-2`` map: a window counts only if all its 9
-            pixels are valid, since one out-of-image pixel already corrupts its statistics. An empty
-            mask gives 0. No gradient flows into the mask.
-
-    Returns:
-        Scalar loss, differentiable in ``target`` and ``estimate`` (hand-written backward,
-        `_AppearanceLoss`).
-    """
-    return _AppearanceLoss.apply(target, estimate, mask, alpha, charb_alpha, charb_eps)
+    """Photometric reconstruction loss ``α·mean ρ(clip((1-SSIM)/2, 0, 1)) + (1-α)·mean ρ(|I - Ĩ|)``: the
+    scalar of `appearance_maps` (same arguments); an empty mask gives 0."""
+    return sum_of_means(appearance_maps(target, estimate, alpha, charb_alpha, charb_eps, mask))
 
 
 def _charbonnier_and_slope(x: Tensor, alpha: float, eps: float, scale: float = 1.0) -> tuple[Tensor, Tensor]:
@@ -156,106 +221,83 @@ def _box_sum3x3_adjoint(grad: Tensor) -> Tensor:
     return _box_sum3x3(F.pad(grad, (2, 2, 2, 2)))
 
 
-def _weights(mask: Tensor | None, like: Tensor) -> tuple[Tensor | None, float | Tensor]:
-    """A mean of ``like`` over the pixels where ``mask`` (``B,1,h,w``, 0/1, broadcast over channels) is
-    set: ``(weight, 1 / count)``. The count is clamped to 1 so an all-invalid mask yields 0 (with zero
-    gradient), not NaN; without a mask, ``(None, 1 / numel)``."""
-    if mask is None:
-        return None, 1.0 / like.numel()
-    weight = mask.to(like.dtype)
-    count = weight.sum() * (like.numel() // weight.numel())
-    return weight, 1.0 / count.clamp_min(1.0)
+class _PhotometricMaps(torch.autograd.Function):
+    """The two maps of `appearance_maps` (before padding and weights) with a hand-written backward.
 
+    Forward: ``(α·mean_c ρ(clip((1-S)/2)): B,1,H-2,W-2, (1-α)·mean_c ρ(x - y): B,1,H,W)``. Composed,
+    autograd would keep ~150 elementwise nodes per call (SSIM's five window sums and their products,
+    two Charbonnier chains), each with its saved tensors and a pass over memory. Here the forward runs
+    without a graph and saves per-window coefficients; with ``G`` the incoming gradient of the SSIM map
+    times ``∂ρ/∂S`` and the window sums of `_ssim_terms`,
 
-def _weighted_sum(values: Tensor, weight: Tensor | None) -> Tensor:
-    return values.sum() if weight is None else (values * weight).sum()
-
-
-class _AppearanceLoss(torch.autograd.Function):
-    """`appearance_loss` with a hand-written backward.
-
-    The composed version leaves autograd ~150 elementwise nodes per call (SSIM's five window means and
-    their products, two Charbonnier chains, the masks), each with its own saved tensors and a pass over
-    memory; the training step calls it 16 times. Here the forward runs without a graph (in place where
-    it can) and saves only the per-window coefficients of the SSIM derivative, and the backward is a
-    few fused expressions. With ``G = ∂L/∂S`` per window and the window sums of `_ssim_terms`,
-
-    ``∂L/∂y = Σᵀ[2GS·(Sx·d1 + Sy·d2)] + 2y·Σᵀ[-9GS/B2] + x·Σᵀ[18GS/A2]`` (symmetrically for ``x``),
-    ``d1 = 1/A1 - 1/A2``, ``d2 = 1/B2 - 1/B1``, ``Σᵀ`` the adjoint of the 3x3 window sum. Equal to the
-    composed autograd gradient to float rounding (tests/test_losses.py checks it against the
-    composition and by finite differences).
+    ``∂L/∂y = Σᵀ[2G(Sx·e + Sy·f)] + 2y·Σᵀ[-9G·S/B2] + x·Σᵀ[18G·A1/(B1B2)]`` (symmetrically for ``x``),
+    ``e = (A2 - A1)/(B1B2)``, ``f = S/B2 - S/B1``, ``Σᵀ`` the adjoint of the 3x3 window sum. Only ``B1``
+    and ``B2`` divide, and both are at least ``81·C`` > 0: the numerator factors ``A1``, ``A2`` vanish
+    in anti-correlated windows (``2σxy = -C2``) or next to a negative estimate (DISNet's output is not
+    bounded), and dividing by them would turn a finite loss into a NaN gradient. Equal to the composed
+    autograd gradient to float rounding (tests/test_losses.py checks it against the composition and by
+    finite differences).
     """
 
     @staticmethod
     def forward(  # type: ignore[override]
-        ctx: Any,
-        target: Tensor,
-        estimate: Tensor,
-        mask: Tensor | None,
-        alpha: float,
-        charb_alpha: float,
-        charb_eps: float,
-    ) -> Tensor:
+        ctx: Any, target: Tensor, estimate: Tensor, alpha: float, charb_alpha: float, charb_eps: float
+    ) -> tuple[Tensor, Tensor]:
         x, y = target, estimate
         need_x, need_y = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
-        s, s_x, s_y, a1, a2, b1, b2, num, den = _ssim_terms(x, y)
-        ssim_mask = None
-        if mask is not None:
-            # 3x3 min-pool == erosion; as -max_pool(-m) since PyTorch has no min-pool.
-            ssim_mask = -F.max_pool2d(-mask.to(x.dtype), kernel_size=3, stride=1)
-        w_s, inv_s = _weights(ssim_mask, s)
-        w_l, inv_l = _weights(mask, x)
-
+        channels = x.shape[1]
+        s, s_x, s_y, a1, a2, b1, b2, den = _ssim_terms(x, y)
         dssim = s.mul(-0.5).add_(0.5)
         clamped = dssim.clamp(0.0, 1.0)
-        # dL/dS per window without the incoming gradient: α·w/N·ρ'(dssim)·(-1/2), zero where the clamp
-        # cut (autograd's clamp passes the gradient on its bounds, as here).
-        rho_s, g = _charbonnier_and_slope(clamped, charb_alpha, charb_eps, scale=-0.5 * alpha)
-        ssim_term = _weighted_sum(rho_s, w_s) * inv_s
-        g = torch.where(clamped == dssim, g, 0.0).mul_(inv_s)
-        if w_s is not None:
-            g.mul_(w_s)
-        gs = g.mul_(s)  # G·S
-        d1 = (a2 - a1).div_(num)  # 1/A1 - 1/A2
-        d2 = (b1 - b2).div_(den)  # 1/B2 - 1/B1
-        k_xy = gs.div(a2).mul_(18.0)
-        k_sq = gs.div(b2).mul_(-9.0)
-        k_y = torch.addcmul(s_x * d1, s_y, d2).mul_(gs).mul_(2.0) if need_y else None
-        k_x = torch.addcmul(s_y * d1, s_x, d2).mul_(gs).mul_(2.0) if need_x else None
-
-        rho_l, g_l = _charbonnier_and_slope(x - y, charb_alpha, charb_eps, scale=-(1.0 - alpha))
-        l1_term = _weighted_sum(rho_l, w_l) * inv_l
-        g_l.mul_(inv_l)  # dL/dy of the L1 term without the incoming gradient
-        if w_l is not None:
-            g_l.mul_(w_l)
+        # ∂(map)/∂S per window and channel: α/C·ρ'(dssim)·(-1/2), zero where the clamp cut (autograd's
+        # clamp passes the gradient on its bounds, as here).
+        rho_s, g = _charbonnier_and_slope(clamped, charb_alpha, charb_eps, scale=-0.5 * alpha / channels)
+        ssim_map = rho_s.mean(dim=1, keepdim=True).mul_(alpha)
+        g = torch.where(clamped == dssim, g, 0.0)
+        k_xy = (a1 / den).mul_(g).mul_(18.0)
+        gs_b2 = (s / b2).mul_(g)  # G·S/B2
+        k_sq = gs_b2 * -9.0
+        k_x = k_y = None
+        if need_x or need_y:
+            e = (a2 - a1).div_(den).mul_(g)  # G·(A2 - A1)/(B1B2)
+            f = gs_b2.sub_((s / b1).mul_(g))  # G·(S/B2 - S/B1)
+            k_y = torch.addcmul(s_x * e, s_y, f).mul_(2.0) if need_y else None
+            k_x = torch.addcmul(s_y * e, s_x, f).mul_(2.0) if need_x else None
+        rho_l, g_l = _charbonnier_and_slope(x - y, charb_alpha, charb_eps, scale=-(1.0 - alpha) / channels)
+        l1_map = rho_l.mean(dim=1, keepdim=True).mul_(1.0 - alpha)
         ctx.save_for_backward(x, y, k_x, k_y, k_xy, k_sq, g_l)
-        return alpha * ssim_term + (1.0 - alpha) * l1_term
+        return ssim_map, l1_map
 
     @staticmethod
-    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
+    def backward(  # type: ignore[override]
+        ctx: Any, grad_ssim: Tensor, grad_l1: Tensor
+    ) -> tuple[Tensor | None, ...]:
         x, y, k_x, k_y, k_xy, k_sq, g_l = ctx.saved_tensors
-        adj_xy = _box_sum3x3_adjoint(k_xy)
-        adj_sq = _box_sum3x3_adjoint(k_sq)
+        # The incoming per-window gradient scales every coefficient of its window (broadcast over C).
+        adj_xy = _box_sum3x3_adjoint(k_xy * grad_ssim)
+        adj_sq = _box_sum3x3_adjoint(k_sq * grad_ssim)
+        g_l = g_l * grad_l1  # ∂L/∂y of the L1 map
         grad_x = grad_y = None
         if k_y is not None:
-            grad_y = _box_sum3x3_adjoint(k_y).addcmul_(y, adj_sq, value=2.0).addcmul_(x, adj_xy)
-            grad_y = grad_y.add_(g_l).mul_(grad)
+            grad_y = _box_sum3x3_adjoint(k_y * grad_ssim).addcmul_(y, adj_sq, value=2.0).addcmul_(x, adj_xy)
+            grad_y = grad_y.add_(g_l)
         if k_x is not None:
-            grad_x = _box_sum3x3_adjoint(k_x).addcmul_(x, adj_sq, value=2.0).addcmul_(y, adj_xy)
-            grad_x = grad_x.sub_(g_l).mul_(grad)
-        return grad_x, grad_y, None, None, None, None
+            grad_x = _box_sum3x3_adjoint(k_x * grad_ssim).addcmul_(x, adj_sq, value=2.0).addcmul_(y, adj_xy)
+            grad_x = grad_x.sub_(g_l)
+        return grad_x, grad_y, None, None, None
 
 
-def smoothness_loss(disp: Tensor, img: Tensor, charb_alpha: float = 0.45, charb_eps: float = 1e-3) -> Tensor:
-    """Edge-aware disparity smoothness ``mean ρ(∂x d·e^{-|∂x I|}) + mean ρ(∂y d·e^{-|∂y I|})``.
+def smoothness_maps(
+    disp: Tensor, img: Tensor, charb_alpha: float = 0.45, charb_eps: float = 1e-3
+) -> tuple[LossMap, LossMap]:
+    """Edge-aware disparity smoothness as two per-pixel maps at the disparity's size: ``(x, y)``.
 
-    Forward differences ``∂x d = d[:, :, :, x] - d[:, :, :, x+1]`` (``B,1,H,W-1``) and likewise in
-    ``y`` (``B,1,H-1,W``); ``|∂I|`` is the mean over colour channels of the absolute image difference,
-    so disparity edges are cheap where the image has edges. x and y terms are both used (UnDEMoN v1 and
-    the paper; monodepth's code drops the y term). A constant disparity gives the floor
-    ``2·charb_eps^(2·charb_alpha)`` (one ``ρ(0)`` per direction), with zero gradient.
-
-    The per-scale weight ``0.1/2^s`` is not applied here; multiply by `smoothness_weight`.
+    ``x``: ``ρ(∂x d·e^{-|∂x I|})`` with the forward difference ``∂x d = d[..., x] - d[..., x+1]`` stored
+    at pixel ``x``; the last column has no difference (weight 0). ``y`` likewise with the last row.
+    ``|∂I|`` is the mean over colour channels of the absolute image difference, so disparity edges are
+    cheap where the image has edges. x and y terms are both used (UnDEMoN v1 and the paper; monodepth's
+    code drops the y term). A constant disparity gives the floor ``charb_eps^(2·charb_alpha)`` in each
+    map, with zero gradient.
 
     Args:
         disp: ``B,1,H,W`` disparity at one scale.
@@ -263,43 +305,59 @@ def smoothness_loss(disp: Tensor, img: Tensor, charb_alpha: float = 0.45, charb_
         charb_alpha, charb_eps: Charbonnier parameters, see `charbonnier`.
 
     Returns:
-        Scalar loss, differentiable in ``disp`` (hand-written backward, `_SmoothnessLoss`).
+        Two :class:`LossMap` of ``B,1,H,W``, differentiable in ``disp`` (hand-written backward,
+        `_SmoothnessMaps`).
     """
     if img.requires_grad:
-        raise ValueError("smoothness_loss: the image only weights the penalty; pass it without gradient")
-    return _SmoothnessLoss.apply(disp, img, charb_alpha, charb_eps)
+        raise ValueError("smoothness_maps: the image only weights the penalty; pass it without gradient")
+    rho_x, rho_y = _SmoothnessMaps.apply(disp, img, charb_alpha, charb_eps)
+    h, w = disp.shape[-2:]
+    weight_x, weight_y = disp.new_ones((1, 1, h, w)), disp.new_ones((1, 1, h, w))
+    weight_x[..., -1] = 0.0
+    weight_y[..., -1, :] = 0.0
+    return LossMap(F.pad(rho_x, (0, 1)), weight_x), LossMap(F.pad(rho_y, (0, 0, 0, 1)), weight_y)
 
 
-class _SmoothnessLoss(torch.autograd.Function):
-    """`smoothness_loss` with a hand-written backward: per direction, ``u = ∂d·w`` with the image weight
-    ``w = e^{-|∂I|}`` (no gradient), and ``∂L/∂d`` scatters ``ρ'(u)·w/N`` back onto the two pixels of
-    each difference (+ on the first, - on the second). Saves two coefficient maps instead of autograd's
-    chain of slices, products and powers."""
+def smoothness_loss(disp: Tensor, img: Tensor, charb_alpha: float = 0.45, charb_eps: float = 1e-3) -> Tensor:
+    """Edge-aware smoothness ``mean ρ(∂x d·e^{-|∂x I|}) + mean ρ(∂y d·e^{-|∂y I|})``: the scalar of
+    `smoothness_maps` (same arguments). The per-scale weight ``0.1/2^s`` is not applied here; multiply by
+    `smoothness_weight`."""
+    return sum_of_means(smoothness_maps(disp, img, charb_alpha, charb_eps))
+
+
+class _SmoothnessMaps(torch.autograd.Function):
+    """The two maps of `smoothness_maps` (before padding) with a hand-written backward: per direction,
+    ``u = ∂d·w`` with the image weight ``w = e^{-|∂I|}`` (no gradient), and ``∂L/∂d`` scatters
+    ``ρ'(u)·w`` times the incoming gradient back onto the two pixels of each difference (+ on the first,
+    - on the second). Saves two coefficient maps instead of autograd's chain of slices, products and
+    powers."""
 
     @staticmethod
     def forward(  # type: ignore[override]
         ctx: Any, disp: Tensor, img: Tensor, charb_alpha: float, charb_eps: float
-    ) -> Tensor:
+    ) -> tuple[Tensor, Tensor]:
         d_dx = disp[..., :, :-1] - disp[..., :, 1:]
         d_dy = disp[..., :-1, :] - disp[..., 1:, :]
         w_x = torch.exp(-(img[..., :, :-1] - img[..., :, 1:]).abs().mean(dim=1, keepdim=True))
         w_y = torch.exp(-(img[..., :-1, :] - img[..., 1:, :]).abs().mean(dim=1, keepdim=True))
         rho_x, slope_x = _charbonnier_and_slope(d_dx * w_x, charb_alpha, charb_eps)
         rho_y, slope_y = _charbonnier_and_slope(d_dy * w_y, charb_alpha, charb_eps)
-        ctx.save_for_backward(slope_x * w_x / rho_x.numel(), slope_y * w_y / rho_y.numel())
-        ctx.disp_shape = disp.shape
-        return rho_x.mean() + rho_y.mean()
+        ctx.save_for_backward(slope_x.mul_(w_x), slope_y.mul_(w_y))
+        return rho_x, rho_y
 
     @staticmethod
-    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
-        c_x, c_y = ctx.saved_tensors
+    def backward(  # type: ignore[override]
+        ctx: Any, grad_x: Tensor, grad_y: Tensor
+    ) -> tuple[Tensor | None, ...]:
         if not ctx.needs_input_grad[0]:
             return None, None, None, None
+        c_x, c_y = ctx.saved_tensors
+        c_x, c_y = c_x * grad_x, c_y * grad_y
         # Each forward difference d[i] - d[i+1] adds +c to pixel i and -c to pixel i+1.
         grad_disp = (
             F.pad(c_x, (0, 1)) - F.pad(c_x, (1, 0)) + F.pad(c_y, (0, 0, 0, 1)) - F.pad(c_y, (0, 0, 1, 0))
         )
-        return grad_disp * grad, None, None, None
+        return grad_disp, None, None, None
 
 
 def smoothness_weight(scale: int, base: float = 0.1) -> float:
@@ -307,8 +365,9 @@ def smoothness_weight(scale: int, base: float = 0.1) -> float:
     return base / 2**scale
 
 
-def lr_consistency_loss(disp_l: Tensor, disp_r: Tensor, padding_mode: PaddingMode = "border") -> Tensor:
-    """Left-right disparity consistency ``mean |d_l - d_{r→l}| + mean |d_r - d_{l→r}|`` (plain L1).
+def lr_consistency_maps(disp_l: Tensor, disp_r: Tensor, padding_mode: PaddingMode = "border") -> LossMap:
+    """Left-right disparity consistency as a per-pixel map of both views: ``2B,1,H,W`` rows
+    ``[|d_l - d_{r→l}|; |d_r - d_{l→r}|]`` (the paper's plain L1).
 
     ``d_{r→l} = warp_horizontal(d_r, -d_l)`` is the right disparity seen from the left view and
     ``d_{l→r} = warp_horizontal(d_l, d_r)`` the converse. This is the paper's L1 equation rather than
@@ -322,11 +381,12 @@ def lr_consistency_loss(disp_l: Tensor, disp_r: Tensor, padding_mode: PaddingMod
             the left view) then compare against the nearest visible disparity, so a consistent pair
             such as a constant one costs exactly 0 everywhere. ``"zeros"`` is monodepth's exact
             behaviour: those columns read disparity 0 and cost ``|d|`` even for a consistent pair.
-
-    Returns:
-        Scalar loss.
     """
-    # Both directions in one warp, [d_{r→l}; d_{l→r}]; the halves have equal size, so the sum of their
-    # means is twice the mean over both.
     warped = warp_horizontal(torch.cat((disp_r, disp_l)), torch.cat((-disp_l, disp_r)), padding_mode)
-    return 2.0 * (torch.cat((disp_l, disp_r)) - warped).abs().mean()
+    return LossMap((torch.cat((disp_l, disp_r)) - warped).abs())
+
+
+def lr_consistency_loss(disp_l: Tensor, disp_r: Tensor, padding_mode: PaddingMode = "border") -> Tensor:
+    """``mean |d_l - d_{r→l}| + mean |d_r - d_{l→r}|``: the views' sum of `lr_consistency_maps` (the
+    halves have equal size, so the sum of their means is twice the mean over both)."""
+    return 2.0 * lr_consistency_maps(disp_l, disp_r, padding_mode).mean()

@@ -1,33 +1,20 @@
 """The UnDEMoN 2.0 LightningModule: DispNet (+ DISNet) (+ PoseNet) trained with the paper's losses.
 
-The model config (:class:`~undemon.config.ModelConfig`) decides which nets exist; a net that is off is
-not constructed, so it has no parameters (nothing unused under DDP) and its loss term is absent:
+The model config (:class:`~undemon.config.ModelConfig`) decides which nets exist and lists the loss
+terms (``model.loss.terms``, :mod:`undemon.terms`); a net that is off is not constructed, so it has no
+parameters (nothing unused under DDP). The three ablations (``conf/model/*.yaml``):
 
 ====================  ==============================  ==================================================
-``model``             nets                            loss
+``model``             nets                            loss terms
 ====================  ==============================  ==================================================
 ``d``                 DispNet                         L1ap + Lds + Llr
 ``d_dis``             DispNet, DISNet                 L1ap + L2ap + Lds + Llr
 ``d_dis_p``           DispNet, DISNet, PoseNet        L1ap + L2ap + L3ap + Lds + Llr
 ====================  ==============================  ==================================================
 
-Every term is summed over ``loss.num_scales`` (4) scales; the targets are the area-downsampled image
-pyramid. Stereo terms are computed once on the left and right views stacked along the batch (one
-warp / SSIM call per scale for both views) and, as every loss is a mean, multiplied by 2 to give the
-paper's sum ``L^l + L^r``.
-
-- **L1ap** (bilinear sampler, BIS): ``I'_l = warp(I_r, -d_l)``, ``I'_r = warp(I_l, +d_r)`` at scale s.
-- **L2ap** (DISNet): ``I''_r = DISNet([I_l, d_r])``, ``I''_l = DISNet([I_r, d_l])`` at full resolution
-  (d from DispNet's finest output); its 4 outputs are compared with the target pyramid. Gradients flow
-  into DispNet through the disparity channel.
-- **L3ap** (PoseNet): ``I_t`` reconstructed from a source of the snippet by ``inverse_warp`` with metric
-  depth ``fx·B/(d_l·W)`` from the left disparity at scale s (the batch's ``K`` scaled to the level, and
-  ``baseline``), the predicted ``T_{t→source}`` and ``K``. ``loss.l3ap``: ``paper`` (default) = the
-  paper's equation, the one source ``I_{t+1}``, every pixel averaged; ``all_sources_masked`` = every
-  source (``t-1, t+1``), each averaged over the pixels whose warp lands in the source image, summed.
-  Samples whose source was filled at a drive end (``source_valid`` False) add nothing to that term.
-- **Lds**: edge-aware smoothness of ``d_l`` and ``d_r`` with weight ``λ_ds/2^s``; **Llr**: L1 left-right
-  consistency.
+A training step builds the step's :class:`~undemon.terms.LossInputs` (DispNet's disparities; DISNet,
+PoseNet and the warps on first use) and sums ``weight · term(inputs)`` over the listed terms; each
+weighted term is logged as ``train/<name>``.
 
 Optimisation: one Adam (β = (0.9, 0.99)) with one parameter group per existing net (per-net lr
 multipliers), and a per-step LambdaLR that multiplies the lr by ``gamma`` (0.5) at each milestone
@@ -50,7 +37,6 @@ from undemon.config import (
     NETS,
     CameraInfo,
     ModelConfig,
-    SpeedConfig,
     dataclass_to_dict,
     to_dataclass,
     validate_model_config,
@@ -58,18 +44,11 @@ from undemon.config import (
 from undemon.errors import UndemonError
 from undemon.eval.metrics import DepthMetrics
 from undemon.eval.pose import PoseMetrics, window_from_sources, window_snippet
-from undemon.geometry import (
-    disp_to_depth,
-    image_pyramid,
-    in_view_mask,
-    inverse_warp,
-    pose_vec_to_mat,
-    pyramid_intrinsics,
-    warp_horizontal,
-)
+from undemon.geometry import disp_to_depth, pose_vec_to_mat, warp_horizontal
 from undemon.inference import disparity_to_depth_at_gt, predict_disparity
-from undemon.losses import appearance_loss, lr_consistency_loss, smoothness_loss, smoothness_weight
+from undemon.losses import sum_of_means
 from undemon.nets import DISNet, DispNet, PoseNet
+from undemon.terms import LossInputs, Photometric, build_terms
 
 log = logging.getLogger(__name__)
 
@@ -103,26 +82,6 @@ class StepDecay:
 def schedule_milestones(total_steps: int, fractions: list[float]) -> list[int]:
     """Optimizer-step indices at which the lr changes: ``round(fraction · total_steps)``."""
     return [round(f * total_steps) for f in fractions]
-
-
-class _LossFunctions:
-    """The elementwise-heavy loss functions of the training step, ``torch.compile``-d with
-    ``speed.compile_losses``.
-
-    The warps (``warp_horizontal``, and through it ``lr_consistency_loss``) stay eager: inductor
-    decomposes ``grid_sample`` into gathers and falls back to the eager backward, which measured slower
-    compiled (benchmarks/README.md).
-    """
-
-    def __init__(self, speed: SpeedConfig) -> None:
-        def build(fn: Any) -> Any:
-            if not speed.compile_losses:
-                return fn
-            # Dynamic shapes: one graph serves every scale and batch size instead of a recompile each.
-            return torch.compile(fn, dynamic=True, mode=speed.compile_mode)
-
-        self.appearance = build(appearance_loss)
-        self.smoothness = build(smoothness_loss)
 
 
 class UnDEMoN(LightningModule):
@@ -175,8 +134,16 @@ class UnDEMoN(LightningModule):
             self.disnet = DISNet()
         if "posenet" in cfg.nets:
             self.posenet = PoseNet(num_frames, height, width, pose_scale=cfg.pose_scale)
-        speed = cfg.speed
-        self._losses = _LossFunctions(speed)
+        #: ``{name: (weight, term)}`` of ``model.loss.terms``.
+        self.loss_terms = build_terms(cfg.loss.terms, list(cfg.nets))
+        lc, speed = cfg.loss, cfg.speed
+        self.photometric = Photometric(
+            lc.alpha,
+            lc.charb_alpha,
+            lc.charb_eps,
+            compile=speed.compile_losses,
+            compile_mode=speed.compile_mode,
+        )
         if speed.channels_last:
             for net in self.nets().values():
                 net.to(memory_format=torch.channels_last)
@@ -215,79 +182,36 @@ class UnDEMoN(LightningModule):
         return self.dispnet(image)
 
     # ----------------------------------------------------------------------------------- losses
-    def _appearance(self, target: Tensor, estimate: Tensor, mask: Tensor | None = None) -> Tensor:
-        lc = self.cfg.loss
-        return self._losses.appearance(
-            target, estimate, alpha=lc.alpha, charb_alpha=lc.charb_alpha, charb_eps=lc.charb_eps, mask=mask
-        )
+    def _appearance(self, target: Tensor, estimate: Tensor) -> Tensor:
+        """The shared appearance loss of ``target`` vs ``estimate`` (diagnostic curves)."""
+        return sum_of_means(self.photometric.appearance(target, estimate))
+
+    def loss_inputs(self, batch: Mapping[str, Any], num_scales: int | None = None) -> LossInputs:
+        """The :class:`~undemon.terms.LossInputs` of ``batch`` (runs DispNet)."""
+        scales = self.cfg.loss.num_scales if num_scales is None else num_scales
+        return LossInputs(self.nets(), batch, scales, self.photometric)
 
     def compute_losses(self, batch: Mapping[str, Any]) -> tuple[Tensor, dict[str, Tensor]]:
         """Total loss and its (detached) parts for a training batch (design.md contract).
 
-        Returns ``(total, logs)``; ``logs`` holds ``L1ap, Lds, Llr`` (+ ``L2ap``) (+ ``L3ap``) as
-        weighted contributions to ``total`` and ``recon_bis`` (+ ``recon_dis``, ``recon_combined``): the
-        unweighted finest-scale appearance loss averaged over both views (the paper's Fig. 5 curves);
-        ``recon_combined`` only on the steps the logger writes (see `_logging_this_step`).
+        Returns ``(total, logs)``; ``logs`` holds every term of ``model.loss.terms`` by name as its
+        weighted contribution to ``total``, the terms' diagnostics (``recon_bis``, ``recon_dis``: the
+        unweighted finest-scale appearance loss averaged over both views, the paper's Fig. 5 curves) and,
+        with DISNet, ``recon_combined`` on the steps the logger writes (see `_logging_this_step`).
         """
-        lc = self.cfg.loss
-        num_scales = lc.num_scales
-        left, right = batch["left"], batch["right"]
-        b = left.shape[0]
-        # Net outputs in the images' dtype: under bf16 autocast they come out in bfloat16, whose 8-bit
-        # mantissa would ruin the losses (SSIM's E[x²] - μ² cancels to noise next to C1 = 1e-4).
-        disps = [d.to(left.dtype) for d in self.dispnet(left)[:num_scales]]
-        # Targets of both views stacked along the batch: rows [0, B) are left, [B, 2B) are right.
-        targets = image_pyramid(torch.cat((left, right)), num_scales)
-        zero = left.new_zeros(())
-        ap1, ds, lr = zero, zero, zero
-        bis_finest: Tensor | None = None
-        for s in range(num_scales):
-            d_l, d_r = disps[s][:, 0:1], disps[s][:, 1:2]
-            target = targets[s]
-            source = torch.cat((target[b:], target[:b]))  # right for the left view, left for the right
-            # I'_l = warp(I_r, -d_l), I'_r = warp(I_l, +d_r) in one call.
-            shift = torch.cat((-d_l, d_r))
-            estimate = warp_horizontal(source, shift)
-            mask = in_view_mask(shift.detach()) if lc.mask_out_of_view else None
-            ap_s = self._appearance(target, estimate, mask=mask)
-            ap1 = ap1 + 2.0 * ap_s
-            if s == 0:
-                bis_finest, recon_bis = estimate, ap_s
-            smooth = self._losses.smoothness(torch.cat((d_l, d_r)), target, lc.charb_alpha, lc.charb_eps)
-            ds = ds + smoothness_weight(s, lc.lambda_ds) * 2.0 * smooth
-            lr = lr + lr_consistency_loss(d_l, d_r)
-        total = lc.lambda_ap1 * ap1 + ds + lc.lambda_lr * lr
-        logs: dict[str, Tensor] = {
-            "L1ap": (lc.lambda_ap1 * ap1).detach(),
-            "Lds": ds.detach(),
-            "Llr": (lc.lambda_lr * lr).detach(),
-            "recon_bis": recon_bis.detach(),
-        }
-
-        if self.has_disnet:
-            d0 = disps[0]
-            # I''_l from (I_r, d_l) and I''_r from (I_l, d_r), stacked like the targets.
-            dis_in = torch.cat((torch.cat((right, d0[:, 0:1]), 1), torch.cat((left, d0[:, 1:2]), 1)))
-            dis_out = [o.to(left.dtype) for o in self.disnet(dis_in)]
-            ap2 = zero
-            for s in range(num_scales):
-                ap_s = self._appearance(targets[s], dis_out[s])
-                ap2 = ap2 + 2.0 * ap_s
-                if s == 0:
-                    logs["recon_dis"] = ap_s.detach()
-            total = total + lc.lambda_ap2 * ap2
-            logs["L2ap"] = (lc.lambda_ap2 * ap2).detach()
-            # A diagnostic only (no gradient), so it is computed only on the steps the logger writes.
-            if self._logging_this_step():
-                with torch.no_grad():
-                    assert bis_finest is not None
-                    combined = 0.5 * (bis_finest + dis_out[0])
-                    logs["recon_combined"] = self._appearance(targets[0], combined)
-
-        if self.has_posenet:
-            ap3 = self._temporal_loss(batch, [d[:, 0:1] for d in disps], [t[:b] for t in targets])
-            total = total + lc.lambda_ap3 * ap3
-            logs["L3ap"] = (lc.lambda_ap3 * ap3).detach()
+        inputs = self.loss_inputs(batch)
+        total = inputs.left.new_zeros(())
+        logs: dict[str, Tensor] = {}
+        for name, (weight, term) in self.loss_terms.items():
+            value = weight * term(inputs)
+            total = total + value
+            logs[name] = value.detach()
+        logs.update(inputs.records)
+        # A diagnostic only (no gradient), so it is computed only on the steps the logger writes.
+        if self.has_disnet and self._logging_this_step():
+            with torch.no_grad():
+                combined = 0.5 * (inputs.bis(0) + inputs.dis(0))
+                logs["recon_combined"] = self._appearance(inputs.targets[0], combined)
         logs["total"] = total.detach()
         return total, logs
 
@@ -312,83 +236,18 @@ class UnDEMoN(LightningModule):
             return True
         return (trainer.global_step + 1) % max(1, trainer.log_every_n_steps) == 0
 
-    def _source_transforms(self, batch: Mapping[str, Any], dtype: torch.dtype) -> Tensor:
-        """PoseNet's ``T_{t→source_i}`` ``B,S,4,4`` (in ``dtype``) for the batch's snippet: input
-        ``B,3n,H,W`` = ``[target, sources...]``."""
-        left, sources = batch["left"], batch["sources"]
-        b, n_src = sources.shape[:2]
-        poses = self.posenet(torch.cat((left, sources.flatten(1, 2)), dim=1)).to(dtype)  # B,S,6
-        return pose_vec_to_mat(poses.reshape(b * n_src, 6)).reshape(b, n_src, 4, 4)
-
     @torch.no_grad()
     def predict_source_transforms(self, batch: Mapping[str, Any]) -> Tensor:
         """PoseNet's ``T_{t→source_i}`` ``B,S,4,4`` in float64 for a batch with ``sources`` (no grad; for
         callbacks such as :class:`~undemon.callbacks.TrajectoryPlot`)."""
-        return self._source_transforms(batch, torch.float64)
+        return self._source_transforms(batch)
 
-    def _temporal_warp(
-        self, batch: Mapping[str, Any], left_disps: list[Tensor], num_scales: int, only: int | None = None
-    ) -> tuple[list[Tensor], list[Tensor], int]:
-        """Reconstructions of ``I_t`` from the sources at each scale (every source, or source ``only``).
-
-        Returns ``(warped, valid, S)`` with ``warped[s]: B·S,3,h,w`` and ``valid[s]: B·S,1,h,w`` ordered
-        sample-major (row ``b·S + i`` is source ``i`` of sample ``b``; ``S = 1`` with ``only``).
-        """
+    def _source_transforms(self, batch: Mapping[str, Any]) -> Tensor:
+        """PoseNet's ``T_{t→source_i}`` ``B,S,4,4`` in float64 (input ``[target, sources...]``)."""
         left, sources = batch["left"], batch["sources"]
-        transforms = self._source_transforms(batch, left.dtype)
-        if only is not None:
-            sources, transforms = sources[:, only : only + 1], transforms[:, only : only + 1]
-        n_src = sources.shape[1]
-        transforms = transforms.flatten(0, 1)
-        src_pyramid = image_pyramid(sources.flatten(0, 1), num_scales)
-        intrinsics = pyramid_intrinsics(batch["K"].to(left.dtype), num_scales)
-        baseline = batch["baseline"].to(left.dtype)
-        warped, valid = [], []
-        for s in range(num_scales):
-            disp = left_disps[s]
-            k_s = intrinsics[s]
-            depth = disp_to_depth(disp, k_s[:, 0, 0], baseline, width=disp.shape[-1])
-            w_s, v_s = inverse_warp(
-                src_pyramid[s],
-                depth.repeat_interleave(n_src, dim=0),
-                transforms,
-                k_s.repeat_interleave(n_src, dim=0),
-            )
-            warped.append(w_s)
-            valid.append(v_s)
-        return warped, valid, n_src
-
-    @staticmethod
-    def _next_source(batch: Mapping[str, Any]) -> int:
-        """Index of ``I_{t+1}`` among the batch's sources (ordered ``t-k … t-1, t+1 … t+k`` or ``t+1``)."""
-        return batch["sources"].shape[1] // 2
-
-    def _temporal_loss(
-        self, batch: Mapping[str, Any], left_disps: list[Tensor], left_pyramid: list[Tensor]
-    ) -> Tensor:
-        """L3ap summed over the scales (``loss.l3ap`` picks the form, see the module docstring)."""
-        num_scales = len(left_disps)
-        paper = self.cfg.loss.l3ap == "paper"
-        only = self._next_source(batch) if paper else None
-        warped, valid, n_src = self._temporal_warp(batch, left_disps, num_scales, only=only)
-        # B,S: False where the dataset filled a source at a drive end (stereo folders have no such key).
-        source_valid = batch.get("source_valid")
-        if source_valid is not None and only is not None:
-            source_valid = source_valid[:, only : only + 1]
-        total = left_pyramid[0].new_zeros(())
-        for s in range(num_scales):
-            b = left_pyramid[s].shape[0]
-            w_s = warped[s].unflatten(0, (b, n_src))
-            v_s = valid[s].unflatten(0, (b, n_src))
-            for i in range(n_src):
-                mask = None if paper else v_s[:, i]
-                if source_valid is not None:
-                    # A per-sample 0/1 weight broadcast to the pixels: with every source real, the paper
-                    # form's mask is all ones and its masked mean is the plain mean.
-                    keep = source_valid[:, i].to(w_s.dtype).view(b, 1, 1, 1)
-                    mask = keep.expand_as(v_s[:, i]) if mask is None else mask * keep
-                total = total + self._appearance(left_pyramid[s], w_s[:, i], mask=mask)
-        return total
+        b, n_src = sources.shape[:2]
+        poses = self.posenet(torch.cat((left, sources.flatten(1, 2)), dim=1)).to(torch.float64)
+        return pose_vec_to_mat(poses.reshape(b * n_src, 6)).reshape(b, n_src, 4, 4)
 
     # --------------------------------------------------------------------------------- training
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor | None:
@@ -480,7 +339,7 @@ class UnDEMoN(LightningModule):
         the window length): PoseNet's ``T_{t→source}`` against ``gt_poses`` (``B,S,4,4``). Windows cut
         by a sequence end (a source filled, ``source_valid`` False) are not complete snippets and are
         left out (the dataset logs how many samples those are)."""
-        pred = self._source_transforms(batch, torch.float64)
+        pred = self._source_transforms(batch)
         gt = batch["gt_poses"]
         source_valid = batch.get("source_valid")
         if source_valid is not None:
@@ -533,11 +392,9 @@ class UnDEMoN(LightningModule):
         """Finest-scale views for image grids (no grad): targets, BIS (and DISNet) reconstructions of
         both views, both disparities ``B,1,H,W``, and, with PoseNet and a batch with ``sources``, the
         temporal target ``I_t`` and its reconstruction from ``I_{t+1}`` (invalid pixels zeroed)."""
-        left, right = batch["left"], batch["right"]
-        b = left.shape[0]
-        disps = self.dispnet(left)
-        d0 = disps[0]
-        bis, dis = self._stereo_reconstructions(left, right, d0)
+        inputs = self.loss_inputs(batch, num_scales=1)
+        left, right, b = inputs.left, inputs.right, inputs.batch_size
+        d0, bis = inputs.disps[0], inputs.bis(0)
         out = {
             "target_left": left,
             "target_right": right,
@@ -546,13 +403,13 @@ class UnDEMoN(LightningModule):
             "disp_left": d0[:, 0:1],
             "disp_right": d0[:, 1:2],
         }
-        if dis is not None:
+        if self.has_disnet:
+            dis = inputs.dis(0)
             out["dis_left"], out["dis_right"] = dis[:b], dis[b:]
         if self.has_posenet and batch.get("sources") is not None and "K" in batch:
-            warped, valid, _ = self._temporal_warp(batch, [d0[:, 0:1]], 1, only=self._next_source(batch))
-            recon = warped[0] * valid[0]
+            warped, valid = inputs.temporal(0, only=inputs.next_source())
             out["temporal_target"] = left
-            out["temporal_recon"] = recon
+            out["temporal_recon"] = warped[:, 0] * valid[:, 0]
         return out
 
     # -------------------------------------------------------------------------------- optimizer
