@@ -371,13 +371,16 @@ def loss_case(
     def leaf(value: Any) -> Any:
         return tuple(leaf(v) for v in value) if isinstance(value, tuple) else value.clone().requires_grad_()
 
+    def returning(value: Any) -> Any:
+        return lambda _input: value
+
     def one_term(term: Any, weight: float) -> None:
-        nets = {name: (lambda _x, out=leaf(out): out) for name, out in outputs.items()}
+        nets = {name: returning(leaf(out)) for name, out in outputs.items()}
         (weight * term(LossInputs(nets, step, model.cfg.loss.num_scales, model.photometric))).backward()
 
     out: dict[str, Any] = {"size": [height, width], "batch": batch, "model": model_name, "terms": {}}
     for name, (weight, term) in model.loss_terms.items():
-        timing = bc.time_calls(lambda term=term, weight=weight: one_term(term, weight), repeats=repeats, warmup=1)
+        timing = bc.time_calls(lambda t=term, w=weight: one_term(t, w), repeats=repeats, warmup=1)
         out["terms"][name] = timing.summary()
     return out
 
