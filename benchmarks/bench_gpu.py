@@ -18,7 +18,7 @@ decoded-image cache (KITTI's 45K training frames do not fit one).
 ``projection``: the paper recipe (``experiment=paper_kitti``: 240K iterations at batch 4, validation of
 the 1776 ``eigen_full`` val frames every 5000 steps) on this machine: per step the slower of the
 ``trainer=gpu`` batch-4 step and the loader's batch time (the workers run beside the GPU), plus the
-validation passes at the measured DispNet inference rate. Target (#18): ≤ 2.5 h on one H100-class GPU.
+validation passes at the measured DispNet inference rate. Target: ≤ 2.5 h on one H100-class GPU.
 
 Rows run cheapest first in one process; a row is skipped with a message once ``--budget`` seconds would
 be exceeded, so the script always finishes in time. Without CUDA (or with ``--dry-run``) every code path
@@ -107,7 +107,7 @@ def loader_rate(
     """Samples/s of the real training DataLoader over a KITTI-size tree (first batch excluded)."""
     import torch
 
-    from undemon.data.datamodule import KittiDataModule
+    from undemon.data.datamodule import StereoDataModule
     from undemon.kitti.splits import write_split_file
 
     with tempfile.TemporaryDirectory(prefix="undemon-bench-kitti-") as tmp:
@@ -129,11 +129,11 @@ def loader_rate(
                 f"data.val_split={repeated}",
                 f"data.test_split={repeated}",
                 f"data.num_workers={workers}",
-                "data.cache_mb=0",
-                "data.image_ext=png",
+                "data.dataset.cache_mb=0",
+                "++data.dataset.image_ext=png",
             ],
         )
-        dm = KittiDataModule(data_cfg)
+        dm = StereoDataModule(data_cfg)
         dm.setup("fit")
         loader = dm.train_dataloader()
         iterator = iter(loader)

@@ -203,10 +203,10 @@ def eigen_697_case(tmp: str, workers: int, render_scale: float) -> dict[str, Any
         f"ckpt_path={ckpt}",
         "data=kitti_eigen",
         f"data.root={root / 'raw'}",
-        "data.image_ext=jpg",
+        "data.dataset.image_ext=jpg",
         f"paths.data_dir={Path(tmp) / 'data'}",
         f"hydra.run.dir={out_dir}",
-        f"eval.num_workers={workers}",
+        f"num_workers={workers}",
     ]
     started = time.perf_counter()
     done = subprocess.run(command, capture_output=True, text=True, timeout=3600, cwd=bc.REPO_ROOT)
@@ -224,7 +224,7 @@ def eigen_697_case(tmp: str, workers: int, render_scale: float) -> dict[str, Any
         "evaluated_images": report["counts"]["num_images"],
         "abs_rel_untrained": report["metrics"]["abs_rel"],
         "command": "python eval.py ckpt_path=<untrained d, 64x192> data=kitti_eigen data.root=<world>/raw"
-        " data.image_ext=jpg",
+        " data.dataset.image_ext=jpg",
     }
 
 

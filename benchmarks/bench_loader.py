@@ -3,13 +3,13 @@
 What is measured (``loader`` section of ``benchmarks/results.json``), per size (the default synthetic
 recipe's 64x128 batch 8 and the paper's 256x512 batch 4):
 
-* ``samples_per_s``: the real training DataLoader of :class:`~undemon.data.datamodule.KittiDataModule`
+* ``samples_per_s``: the real training DataLoader of :class:`~undemon.data.datamodule.StereoDataModule`
   (``num_workers`` of ``conf/data/synthetic.yaml`` — recorded — persistent workers, shuffling) over the
   benchmark's synthetic world, each batch then augmented in the main process with the datamodule's own
   ``augment`` (what ``on_after_batch_transfer`` runs on the CPU). The first batch (worker start-up) is
   not timed. ``loader_only_samples_per_s`` is the same without augmentation.
 * ``epoch2``: the same for a second epoch over the persistent workers. ``+cache`` runs the same with
-  the recipe's decoded-image cache (``data.cache_mb`` of ``conf/experiment/synthetic.yaml``; the plain
+  the recipe's decoded-image cache (``data.dataset.cache_mb`` of ``conf/experiment/synthetic.yaml``; the plain
   case sets it to 0): from the second epoch on no PNG is decoded again. Its samples are checked to be
   identical to the uncached ones.
 * ``loader_over_step_rate`` (computed by ``run_all.py``, or here with ``--step-rate``): the loader's
@@ -64,20 +64,20 @@ def loader_case(
 ) -> dict[str, Any]:
     """Loader throughput at one size (a spawned child runs this; the workers are its only children).
 
-    ``cache``: the recipe's ``data.cache_mb``; otherwise 0 (every image decoded at every use).
+    ``cache``: the recipe's ``data.dataset.cache_mb``; otherwise 0 (every image decoded at every use).
     """
     import torch
 
-    from undemon.data.datamodule import KittiDataModule
+    from undemon.data.datamodule import StereoDataModule
 
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(0)
     extra = [f"data.num_workers={num_workers}"] if num_workers is not None else []
     if not cache:
-        extra.append("data.cache_mb=0")
+        extra.append("data.dataset.cache_mb=0")
     data_cfg, _, _ = bc.data_config(preset, height, width, batch_size, extra=extra)
-    dm = KittiDataModule(data_cfg)
+    dm = StereoDataModule(data_cfg)
     dm.setup("fit")
     dataset = dm.datasets["train"]
     n_batches = min(max_batches, len(dataset) // batch_size - 1)
@@ -86,7 +86,7 @@ def loader_case(
         "size": [height, width],
         "batch": batch_size,
         "num_workers": data_cfg.num_workers,
-        "cache_mb": data_cfg.cache_mb,
+        "cache_mb": data_cfg.dataset["cache_mb"],
         "train_samples": len(dataset),
         "batches_timed": n_batches,
     }
@@ -101,7 +101,7 @@ def loader_case(
         # The cache must not change a sample: one sample read twice through it against an uncached read.
         import dataclasses
 
-        plain = KittiDataModule(dataclasses.replace(data_cfg, cache_mb=0.0))
+        plain = StereoDataModule(dataclasses.replace(data_cfg, dataset={**data_cfg.dataset, "cache_mb": 0.0}))
         plain.setup("fit")
         dataset[0]
         cached, uncached = dataset[0], plain.datasets["train"][0]

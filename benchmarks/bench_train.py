@@ -3,7 +3,7 @@
 What is measured (``train`` section of ``benchmarks/results.json``):
 
 * **full step**: the real Lightning loop — ``Trainer.fit`` of :class:`undemon.model.UnDEMoN` with the
-  real :class:`~undemon.data.datamodule.KittiDataModule` hooks, so every step includes the batch
+  real :class:`~undemon.data.datamodule.StereoDataModule` hooks, so every step includes the batch
   transfer, the on-device augmentation (``on_after_batch_transfer``), ``training_step`` (all losses and
   warps, the non-finite check, ``self.log_dict``), backward, Adam, the lr scheduler and the loop's own
   bookkeeping. The Trainer has the recipe's TensorBoard logger (in a temp dir, ``log_every_n_steps``
@@ -54,10 +54,10 @@ def first_batch(data_cfg: Any) -> dict[str, Any]:
     """
     import dataclasses
 
-    from undemon.data.datamodule import KittiDataModule
+    from undemon.data.datamodule import StereoDataModule
     from undemon.data.datasets import collate
 
-    dm = KittiDataModule(dataclasses.replace(data_cfg, batch_size=1))
+    dm = StereoDataModule(dataclasses.replace(data_cfg, batch_size=1))
     dm.setup("fit")
     dataset = dm.datasets["train"]
     return collate([dataset[i % len(dataset)] for i in range(data_cfg.batch_size)])
@@ -172,7 +172,7 @@ def train_case(
     from lightning.pytorch import Callback, Trainer, seed_everything
     from lightning.pytorch.loggers import TensorBoardLogger
 
-    from undemon.data.datamodule import KittiDataModule
+    from undemon.data.datamodule import StereoDataModule
     from undemon.model import UnDEMoN
 
     if threads:
@@ -199,7 +199,7 @@ def train_case(
         if on_gpu:
             torch.cuda.synchronize()
 
-    class CachedBatchModule(KittiDataModule):
+    class CachedBatchModule(StereoDataModule):
         """The real datamodule (its augmentation hook included) fed one decoded batch from memory."""
 
         def prepare_data(self) -> None:

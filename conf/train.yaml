@@ -23,9 +23,10 @@ defaults:
   - callbacks: default
   - paths: default
   - hydra: default
-  # The recipe of the chosen data, conf/experiment/<data>.yaml (the synthetic world's, the stereo
-  # folder's; KITTI's are the schema's paper defaults). An experiment named on the command line wins.
-  - experiment: ${data}
+  # The recipe of the chosen data, conf/experiment/<data>.yaml, where there is one (the synthetic
+  # world's, the stereo folder's, KITTI's); data without one trains with the schema's defaults. An
+  # experiment named on the command line wins.
+  - optional experiment: ${data}
   # Sweeps (`hparams_search=ablation`, `hparams_search=optuna`), off by default.
   - hparams_search: null
   # Debugging runs (`debug=fast_dev_run`, `limit`, `overfit`, `profiler`, `default`), off by default.
@@ -48,7 +49,7 @@ tags: [dev]
 # Print the composed config as a tree at start (also saved as config_tree.txt in the run directory).
 print_config: true
 # What train.py returns to a Hydra sweeper (Optuna): val/<metric> or test/<metric>.
-optimized_metric: ${undemon_val_monitor:${data.mode}}
+optimized_metric: ${undemon_val_monitor:${data.dataset._target_}}
 # Test the trained model (and write metrics.json) after fitting.
 test: true
 # Weights to test: best (the checkpoint callback's monitor, e.g. val/abs_rel) or last.

@@ -1,4 +1,4 @@
-"""Bad input (issues 7, 17): a dataset with one broken file makes ``train.py`` and ``eval.py`` stop with one
+"""Bad input: a dataset with one broken file makes ``train.py`` and ``eval.py`` stop with one
 ``error: <file>: ...`` line and exit status 1, no traceback, and no output file (metrics, checkpoint); so
 do a checkpoint of another model or no checkpoint at all (``eval.py``, ``predict.py``), and a calibration
 without ``P_rect_02`` (``predict.py calib=``).
@@ -83,7 +83,7 @@ def wrong_image_size(f: _Frame) -> tuple[Path, str]:
 
 
 def wrong_size_dense_gt(f: _Frame) -> tuple[Path, str]:
-    # eval.gt=dense reads the depth PNG at the size it was stored at: a smaller one must not be used.
+    # eval.gt_source=dense reads the depth PNG at the size it was stored at: a smaller one must not be used.
     Image.fromarray(np.zeros((30, 100), dtype=np.uint16)).save(f.dense_gt)
     return f.dense_gt, "GT map is 30x100"
 
@@ -111,7 +111,7 @@ TRAIN_CASES: list[Corruption] = [
 # plus ground truth of the wrong size and the KITTI 2015 protocol's files; each with its eval overrides.
 EVAL_CASES: dict[Corruption, tuple[str, ...]] = {
     **{case: () for case in TRAIN_CASES},
-    wrong_size_dense_gt: ("eval.gt=dense",),
+    wrong_size_dense_gt: ("eval.gt_source=dense",),
     missing_stereo_right_image: ("eval=kitti_stereo",),
     wrong_size_stereo_gt: ("eval=kitti_stereo",),
 }
@@ -197,7 +197,7 @@ def test_eval_stops_with_one_line_naming_the_file(tiny_dataset: Path, tmp_path: 
             "data.synthetic.preset=tiny",
             f"paths.data_dir={out_dir.parent / 'cache'}",
             f"hydra.run.dir={out_dir}",
-            "eval.num_workers=0",
+            "num_workers=0",
             *overrides,
         ]
 

@@ -217,7 +217,7 @@ def test_event_file_has_curves_layout_grids_and_metric_table(tmp_path: Path) -> 
 
 
 class _NoValidationData(pl.LightningDataModule):
-    """Training batches and an empty validation list, as KittiDataModule gives for a stereo folder."""
+    """Training batches and an empty validation list, as StereoDataModule gives for a stereo folder."""
 
     def train_dataloader(self) -> DataLoader:
         return _loader(2 * BATCH)
@@ -368,20 +368,27 @@ def test_metric_table_skips_a_row_with_missing_metrics(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("mode", "monitor", "expected_name"),
+    ("dataset", "monitor", "expected_name"),
     [
-        ("raw", "val/abs_rel", "step_0000040-abs_rel_0.1235.ckpt"),
-        ("odometry", "val/ate_aligned", "step_0000040-ate_aligned_0.1235.ckpt"),
+        ("datasets.KittiRawDataset", "val/abs_rel", "step_0000040-abs_rel_0.1235.ckpt"),
+        ("datasets.KittiOdometryDataset", "val/ate_aligned", "step_0000040-ate_aligned_0.1235.ckpt"),
+        ("stereo_folder.StereoFolderDataset", "val/recon_bis", "step_0000040-recon_bis_0.1235.ckpt"),
     ],
 )
 def test_callback_configs_compose_and_instantiate(
-    tmp_path: Path, mode: str, monitor: str, expected_name: str
+    tmp_path: Path, dataset: str, monitor: str, expected_name: str
 ) -> None:
     import undemon.config  # noqa: F401  (registers the resolvers)
 
     conf = Path(__file__).resolve().parents[1] / "conf"
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
-        cfg = compose(overrides=["+callbacks=default", f"+paths.output_dir={tmp_path}", f"+data.mode={mode}"])
+        cfg = compose(
+            overrides=[
+                "+callbacks=default",
+                f"+paths.output_dir={tmp_path}",
+                f"+data.dataset._target_=undemon.data.{dataset}",
+            ]
+        )
         empty = compose(overrides=["+callbacks=none"])
     built = {name: instantiate(node) for name, node in cfg.callbacks.items()}
     assert {name: type(cb) for name, cb in built.items()} == {
@@ -396,7 +403,8 @@ def test_callback_configs_compose_and_instantiate(
     # The bar shows the metric the checkpoints are ranked by.
     assert built["progress_bar"].metric == monitor
     ckpt = built["model_checkpoint"]
-    # The checkpoint ranks by the metric the data mode's validation logs (odometry: poses, no depth).
+    # The checkpoint ranks by the metric the dataset's ground truth gives (odometry: poses, no depth; a
+    # stereo folder: none, the reconstruction loss).
     assert (ckpt.monitor, ckpt.mode, ckpt.save_top_k, ckpt.save_last) == (monitor, "min", 1, True)
     name = ckpt.format_checkpoint_name({"step": torch.tensor(40), monitor: torch.tensor(0.12345)})
     assert name == str(tmp_path / "checkpoints" / expected_name)

@@ -49,7 +49,10 @@ def _options(group: str) -> list[str]:
 
 def test_groups_exist() -> None:
     assert _options("model") == ["d", "d_dis", "d_dis_p"]
-    assert {"synthetic", "kitti_eigen", "kitti_stereo", "kitti_odometry"} <= set(_options("data"))
+    assert {"synthetic", "synthetic_odometry", "kitti_eigen", "kitti_stereo", "kitti_odometry"} <= set(
+        _options("data")
+    )
+    assert _options("eval") == ["eigen", "kitti_stereo", "odometry", "stereo_folder"]
     assert {"default", "cpu", "gpu", "ddp", "ddp_cpu"} <= set(_options("trainer"))
     assert {"tensorboard", "csv"} <= set(_options("logger"))
     assert {"paper_kitti", "synthetic", "smoke"} <= set(_options("experiment"))
@@ -122,7 +125,7 @@ def test_paper_recipe(compose_train) -> None:
     assert (cfg.data.height, cfg.data.width, cfg.data.batch_size) == (256, 512, 4)
     assert cfg.trainer.max_steps == 240_000
     assert cfg.model.optim.lr == pytest.approx(1e-4) and cfg.model.init_disp is None
-    assert cfg.data.mode == "raw" and cfg.data.synthetic is None
+    assert cfg.data.dataset._target_ == "undemon.data.datasets.KittiRawDataset" and cfg.data.synthetic is None
     assert cfg.model.name == "d_dis_p"
 
 
@@ -173,14 +176,15 @@ def test_start_up_validation_names_the_key(compose_train, overrides: list[str], 
 
 
 def test_each_data_group_brings_its_recipe(compose_train, tmp_path: Path) -> None:
-    """The experiment follows the data (``experiment: ${data}``): the synthetic world's recipe applies to
-    it alone, so another data group gets none of its values (issue 16: ``data.synthetic`` leaked into a
+    """The experiment follows the data (``optional experiment: ${data}``): the synthetic world's recipe
+    applies to it alone, so another data group gets none of its values (not ``data.synthetic`` for a
     stereo folder's data node)."""
     rig = tmp_path / "rig"
     (rig / "left").mkdir(parents=True)
     cfg = compose_train("data=stereo_folder", f"data.root={rig}")
     assert cfg.hydra.runtime.choices.experiment == "stereo_folder"
-    assert cfg.data.synthetic is None and cfg.data.mode == "stereo_folder" and cfg.data.num_frames == 1
+    assert cfg.data.synthetic is None and cfg.data.num_frames == 1
+    assert cfg.data.dataset._target_ == "undemon.data.stereo_folder.StereoFolderDataset"
     assert cfg.data.train_split is None and cfg.data.test_split is None
     # A model that suits any folder (no PoseNet); no ground truth, so validation pairs (if any) rank
     # checkpoints by their reconstruction loss.
@@ -197,14 +201,42 @@ def test_each_data_group_brings_its_recipe(compose_train, tmp_path: Path) -> Non
     assert cfg.hydra.runtime.choices.experiment == "kitti_eigen"
     assert (cfg.data.height, cfg.data.width) == (256, 512) and cfg.model.optim.lr == pytest.approx(1e-4)
     assert cfg.data.synthetic is None and cfg.data.augment.enabled and cfg.model.init_disp is None
-    # An experiment named on the command line replaces the data's recipe; a misspelt one fails.
+    # An experiment named on the command line replaces the data's recipe; a misspelt one fails at start.
     assert compose_train("experiment=smoke").data.synthetic.preset == "tiny"
-    with pytest.raises(ConfigCompositionException, match="experiment/smok"):
-        compose_train("experiment=smok")
+    GlobalHydra.instance().clear()
+    with initialize(config_path="../conf", version_base="1.3"):
+        cfg = compose("train", overrides=["experiment=smok"], return_hydra_config=True)
+        HydraConfig().set_config(cfg)
+        with pytest.raises(ConfigError, match=r"experiment/smok\.yaml .*options: .*smoke"):
+            validate_train_config(cfg)
 
 
-def test_every_data_group_has_a_recipe() -> None:
-    assert set(_options("data")) <= set(_options("experiment"))
+def test_data_without_a_recipe_composes(compose_train) -> None:
+    """The experiment of a data group is optional: such data trains with the schema's defaults."""
+    assert "synthetic_odometry" not in _options("experiment")
+    cfg = compose_train("data=synthetic_odometry")
+    assert cfg.data.dataset._target_ == "undemon.data.datasets.KittiOdometryDataset"
+    assert (cfg.data.height, cfg.data.width) == (256, 512) and cfg.data.synthetic.preset == "default"
+    assert cfg.optimized_metric == "val/ate_aligned"
+    validate_train_config(cfg)
+
+
+def test_data_yamls_state_no_shared_default() -> None:
+    """A data option holds its dataset (class and options), root, split lists and synthetic world; the
+    shared keys' defaults live in the schema (DataConfig) and the recipes in conf/experiment/."""
+    allowed = {"defaults", "dataset", "root", "train_split", "val_split", "test_split", "synthetic"}
+    for option in _options("data"):
+        assert set(OmegaConf.load(CONF / "data" / f"{option}.yaml")) <= allowed, option
+
+
+def test_validation_reads_the_eval_keys(compose_train) -> None:
+    """Training validation scores depth with the keys eval.py's eigen protocol reads (``eval.*``)."""
+    cfg = compose_train("eval.max_depth=30", "eval.crop=eigen")
+    assert (cfg.eval.max_depth, cfg.eval.crop) == (30.0, "eigen")
+    with pytest.raises(ConfigCompositionException):
+        compose_train("eval.gt_source=dense")  # training's GT source is the dataset's (data.dataset.*)
+    with pytest.raises(ConfigCompositionException):
+        compose_train("eval.max_dpeth=30")
 
 
 def test_stereo_only_models_accept_single_frames(compose_train) -> None:
@@ -361,3 +393,40 @@ def test_trainer_gpu_is_set_for_speed(compose_train, monkeypatch: pytest.MonkeyP
     assert num_workers() == 16
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
     assert num_workers() == 1
+
+
+@pytest.fixture
+def compose_eval():
+    """``compose_eval(*overrides) -> cfg`` of ``eval.py`` on the real conf/."""
+
+    def _compose(*overrides: str) -> DictConfig:
+        GlobalHydra.instance().clear()
+        with initialize(config_path="../conf", version_base="1.3"):
+            return compose("eval", overrides=["ckpt_path=x", "paths.output_dir=/unused", *overrides])
+
+    yield _compose
+    GlobalHydra.instance().clear()
+
+
+def test_each_protocol_composes_its_own_schema(compose_eval) -> None:
+    from undemon.config import PROTOCOLS, protocol_config
+
+    for name, schema in PROTOCOLS.items():
+        cfg = compose_eval(f"eval={name}")
+        assert OmegaConf.get_type(cfg.eval) is schema
+        assert isinstance(protocol_config(cfg.eval), schema)
+    # A protocol holds its own switches only: kitti_stereo applies no crop, odometry no depth cap.
+    for override in ("eval.crop=none", "eval.median_scaling=true"):
+        with pytest.raises(ConfigCompositionException):
+            compose_eval("eval=kitti_stereo", override)
+    with pytest.raises(ConfigCompositionException):
+        compose_eval("eval=odometry", "eval.max_depth=50")
+    cfg = compose_eval("eval.max_depth=30", "device=cpu")
+    assert cfg.eval.max_depth == 30.0 and cfg.device == "cpu"
+
+
+def test_protocol_defaults_have_one_home() -> None:
+    """conf/eval/<protocol>.yaml names its schema and restates none of its defaults."""
+    for option in _options("eval"):
+        assert set(OmegaConf.load(CONF / "eval" / f"{option}.yaml")) == {"defaults"}, option
+    assert "eval" not in OmegaConf.load(CONF / "eval.yaml")

@@ -1,4 +1,5 @@
-"""KittiDataModule on the generated tiny world (every mode), stereo folders, config and bad-input errors."""
+"""StereoDataModule on the generated tiny world (each of its datasets), stereo folders, config and bad-input
+errors."""
 
 from __future__ import annotations
 
@@ -14,8 +15,14 @@ from lightning.pytorch import seed_everything
 from PIL import Image
 
 from undemon.config import DataConfig
-from undemon.data.datamodule import KittiDataModule, intrinsics_from_camera_info
-from undemon.data.datasets import scale_intrinsics
+from undemon.data.base import dataset_target
+from undemon.data.datamodule import StereoDataModule, intrinsics_from_camera_info
+from undemon.data.datasets import (
+    KittiOdometryDataset,
+    KittiRawDataset,
+    KittiStereo2015Dataset,
+    resize_intrinsics_pixel_centres,
+)
 from undemon.data.stereo_folder import StereoFolderDataset
 from undemon.errors import ConfigError, DataError
 from undemon.kitti.calib import load_raw_calib
@@ -26,22 +33,26 @@ from undemon.kitti.splits import parse_split_file
 H, W = 64, 128  # network size (the tiny world's native size is read from its calibration)
 
 
-def module(world: Path, mode: str = "raw", **overrides) -> KittiDataModule:
-    """A DataModule on the tiny world at ``world`` (its default splits); ``overrides`` replace config keys."""
+def module(
+    world: Path, cls: type = KittiRawDataset, options: dict | None = None, **overrides
+) -> StereoDataModule:
+    """A DataModule on the tiny world at ``world`` (its default splits) reading dataset ``cls`` with
+    ``options`` (the raw dataset: dense GT by default); ``overrides`` replace config keys."""
+    if options is None:
+        options = {"gt_source": "dense"} if cls is KittiRawDataset else {}
     values = {
         "root": str(world),
         "synthetic": {"preset": "tiny", "seed": 0},
-        "mode": mode,
+        "dataset": {"_target_": dataset_target(cls), **options},
         "height": H,
         "width": W,
         "num_frames": 3,
         "batch_size": 2,
         "num_workers": 0,
         "pin_memory": False,
-        "gt_source": "dense",
     }
     values.update(overrides)
-    return KittiDataModule(values)
+    return StereoDataModule(values)
 
 
 def shapes(batch: dict) -> dict:
@@ -51,7 +62,7 @@ def shapes(batch: dict) -> dict:
     }
 
 
-def test_raw_mode_batches_match_the_design(tiny_dataset: Path) -> None:
+def test_raw_batches_match_the_design(tiny_dataset: Path) -> None:
     dm = module(tiny_dataset)
     dm.prepare_data()  # the world exists: a no-op
     dm.setup("fit")
@@ -96,8 +107,8 @@ def test_raw_mode_batches_match_the_design(tiny_dataset: Path) -> None:
     assert "sources" not in test and len(test["gt_depth"]) == 2  # depth test: single frames
 
 
-def test_raw_mode_velodyne_gt(tiny_dataset: Path) -> None:
-    dm = module(tiny_dataset, gt_source="lidar_x", num_frames=1)
+def test_raw_velodyne_gt(tiny_dataset: Path) -> None:
+    dm = module(tiny_dataset, options={"gt_source": "lidar_x"}, num_frames=1)
     dm.setup("validate")
     batch = next(iter(dm.val_dataloader()))
     entry = dm.datasets["val"].entries[int(batch["index"][0])]
@@ -110,8 +121,8 @@ def test_raw_mode_velodyne_gt(tiny_dataset: Path) -> None:
     assert 0 < (batch["gt_depth"][0] > 0).float().mean() < 1
 
 
-def test_kitti_stereo_mode(tiny_dataset: Path) -> None:
-    dm = module(tiny_dataset, "kitti_stereo")
+def test_kitti_stereo(tiny_dataset: Path) -> None:
+    dm = module(tiny_dataset, KittiStereo2015Dataset)
     dm.setup("test")
     batch = next(iter(dm.test_dataloader()))
     assert batch["left"].shape == (2, 3, H, W) and "sources" not in batch
@@ -122,10 +133,10 @@ def test_kitti_stereo_mode(tiny_dataset: Path) -> None:
     torch.testing.assert_close(depth[valid], batch["gt_focal"][0] * batch["baseline"][0] / disp[valid])
 
 
-def test_odometry_mode_gt_poses(tiny_dataset: Path, tmp_path: Path) -> None:
+def test_odometry_gt_poses(tiny_dataset: Path, tmp_path: Path) -> None:
     split = tmp_path / "snippets.txt"
     split.write_text("9 1 l\n9 2 l\n")  # the tiny sequence 09 has at least 4 frames
-    dm = module(tiny_dataset, "odometry", test_split=str(split))
+    dm = module(tiny_dataset, KittiOdometryDataset, test_split=str(split))
     dm.setup("test")
     batch = next(iter(dm.test_dataloader()))
     assert batch["sources"].shape == (2, 2, 3, H, W) and batch["gt_poses"].shape == (2, 2, 4, 4)
@@ -183,7 +194,7 @@ def test_camera_info(tiny_dataset: Path) -> None:
     assert info["fy"] == pytest.approx(calib.P_rect_02[1, 1] / h)
     assert info["cx"] == pytest.approx((calib.P_rect_02[0, 2] + 0.5) / w)
     assert info["baseline"] == pytest.approx(0.54, abs=1e-6) and (info["height"], info["width"]) == (H, W)
-    expected = scale_intrinsics(calib.K, (h, w), (128, 256))
+    expected = resize_intrinsics_pixel_centres(calib.K, (h, w), (128, 256))
     torch.testing.assert_close(
         intrinsics_from_camera_info(info, 128, 256), torch.tensor(expected, dtype=torch.float32)
     )
@@ -221,7 +232,7 @@ def test_truncated_velodyne_scan(tiny_dataset_copy: Path) -> None:
     entry = parse_split_file(tiny_dataset_copy / "raw/splits/val_files.txt")[0]
     scan = tiny_dataset_copy / "raw" / entry.folder / "velodyne_points/data" / f"{entry.frame:010d}.bin"
     scan.write_bytes(scan.read_bytes()[:-6])
-    dm = module(tiny_dataset_copy, gt_source="lidar_x")
+    dm = module(tiny_dataset_copy, options={"gt_source": "lidar_x"})
     dm.setup("validate")
     with pytest.raises(DataError, match="not a multiple of 16") as err:
         dm.datasets["val"][0]
@@ -278,9 +289,14 @@ def test_drive_ends_are_kept_and_a_missing_neighbour_is_an_error_not_a_skip(
         ({"width": 0}, "data.width"),
         ({"num_frames": 4}, "data.num_frames"),
         ({"num_frames": 5}, "data.num_frames"),
-        ({"mode": "kitti"}, "data.mode"),
-        ({"gt_source": "lidar"}, "data.gt_source"),
-        ({"image_ext": "bmp"}, "data.image_ext"),
+        ({"dataset": {"_target_": "undemon.data.datasets.KittiDataset2"}}, "data.dataset._target_"),
+        ({"dataset": {"_target_": "undemon.config.DataConfig"}}, "data.dataset._target_"),
+        ({"dataset": {}}, "data.dataset._target_"),
+        ({"options": {"gt_source": "lidar"}}, "data.dataset.gt_source"),
+        ({"options": {"gt_sorce": "dense"}}, "data.dataset.gt_sorce"),
+        ({"options": {"image_ext": "bmp"}}, "data.dataset.image_ext"),
+        ({"options": {"cache_mb": "lots"}}, "data.dataset.cache_mb"),
+        ({"options": {"height": 64}}, "data.dataset.height"),
         ({"batch_size": 0}, "data.batch_size"),
         ({"root": "/nonexistent/kitti", "synthetic": None}, "data.root"),
         ({"augment": {"gamma": [1.5, 0.5]}}, "data.augment.gamma"),
@@ -289,19 +305,27 @@ def test_drive_ends_are_kept_and_a_missing_neighbour_is_an_error_not_a_skip(
     ],
 )
 def test_config_errors_name_the_key(tiny_dataset: Path, overrides: dict, key: str) -> None:
-    with pytest.raises(ConfigError, match=re.escape(f"'{key}'")):
+    with pytest.raises(ConfigError, match=re.escape(f"'{key}'")) as err:
         module(tiny_dataset, **overrides)
+    assert "\n" not in str(err.value)
 
 
 def test_odometry_accepts_longer_snippets_and_batch_larger_than_split_fails(tiny_dataset: Path) -> None:
-    DataConfig(root=str(tiny_dataset), mode="odometry", num_frames=5, height=64, width=128).validate()
+    odometry = {"_target_": dataset_target(KittiOdometryDataset)}
+    DataConfig(dataset=odometry, root=str(tiny_dataset), num_frames=5, height=64, width=128).validate()
     with pytest.raises(ConfigError, match="training samples < batch_size"):
         module(tiny_dataset, batch_size=64).setup("fit")
 
 
 def test_synthetic_root_may_be_missing_until_prepare_data(tmp_path: Path) -> None:
-    dm = KittiDataModule(
-        {"root": str(tmp_path / "world"), "synthetic": {"preset": "tiny"}, "height": 64, "width": 128}
+    dm = StereoDataModule(
+        {
+            "dataset": {"_target_": dataset_target(KittiRawDataset)},
+            "root": str(tmp_path / "world"),
+            "synthetic": {"preset": "tiny"},
+            "height": 64,
+            "width": 128,
+        }
     )
     assert dm.dataset_root == tmp_path / "world" / "raw"
     with pytest.raises(ConfigError, match=re.escape("'data.root'")):
@@ -327,12 +351,12 @@ def write_stereo_folder(
     return root
 
 
-def test_stereo_folder_mode(tmp_path: Path) -> None:
+def test_stereo_folder(tmp_path: Path) -> None:
     root = write_stereo_folder(tmp_path / "rig")
-    dm = KittiDataModule(
+    dm = StereoDataModule(
         {
             "root": str(root),
-            "mode": "stereo_folder",
+            "dataset": {"_target_": dataset_target(StereoFolderDataset)},
             "height": 32,
             "width": 64,
             "batch_size": 2,
@@ -461,6 +485,7 @@ def test_image_cache_evicts_least_recently_used_within_its_limit() -> None:
         ImageCache(-1)
 
 
-def test_negative_cache_size_is_a_config_error() -> None:
-    with pytest.raises(ConfigError, match=r"data\.cache_mb"):
-        DataConfig(cache_mb=-1.0).validate()
+def test_negative_cache_size_is_a_config_error(tiny_dataset: Path) -> None:
+    raw = {"_target_": dataset_target(KittiRawDataset), "cache_mb": -1.0}
+    with pytest.raises(ConfigError, match=r"data\.dataset\.cache_mb"):
+        DataConfig(dataset=raw, root=str(tiny_dataset)).validate()

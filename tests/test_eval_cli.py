@@ -17,9 +17,15 @@ from oracles import ORACLE, DisparityOracle
 from PIL import Image
 from torch import Tensor, nn
 
-from undemon.config import EvalConfig
+from undemon.config import EigenConfig, EvalRuntimeConfig, KittiStereoConfig, OdometryConfig
 from undemon.errors import ConfigError, DataError
-from undemon.eval.published import published_rows
+from undemon.eval.published import (
+    EIGEN_TABLES,
+    KITTI_STEREO_TABLES,
+    ODOMETRY_TABLES,
+    published_caption,
+    published_rows,
+)
 from undemon.eval.runner import evaluate, run_from_config
 from undemon.geometry import mat_to_pose_vec
 from undemon.kitti.calib import load_raw_calib
@@ -82,10 +88,18 @@ def test_gt_disparity_through_the_eigen_evaluation(tiny_dataset: Path, tmp_path:
     disparities = dense_gt_disparities(raw)
     results = {}
     for gt in ("dense", "camera_z", "lidar_x"):
-        settings = EvalConfig(
-            gt_source=gt, save_predictions=True, gt_cache_dir=str(tmp_path / "cache"), backend=ORACLE
+        runtime = EvalRuntimeConfig(
+            save_predictions=True, gt_cache_dir=str(tmp_path / "cache"), backend=ORACLE
         )
-        report = evaluate(DisparityOracle(disparities), raw, split, settings, tmp_path / gt, size=MODEL_SIZE)
+        report = evaluate(
+            DisparityOracle(disparities),
+            raw,
+            split,
+            EigenConfig(gt_source=gt),
+            tmp_path / gt,
+            size=MODEL_SIZE,
+            runtime=runtime,
+        )
         results[gt] = report["metrics"]["abs_rel"]
     # Same depth maps as the prediction came from: only the resize to 64x192 and back remains.
     assert results["dense"] < 0.01
@@ -119,15 +133,18 @@ def tiny_hd_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_gt_disparity_at_native_size_meets_the_camera_depth_target(
     tiny_hd_dataset: Path, tmp_path: Path
 ) -> None:
-    """The issue's oracle check: GT disparity at the native 256x832 through the Eigen protocol."""
+    """The oracle check: GT disparity at the native 256x832 through the Eigen protocol."""
     raw = tiny_hd_dataset / "raw"
     split = raw / "splits" / "test_files.txt"
     native = (256, 832)
     disparities = dense_gt_disparities(raw, native)
     results = {}
     for gt in ("dense", "camera_z", "lidar_x"):
-        settings = EvalConfig(gt_source=gt, gt_cache_dir=str(tmp_path / "cache"), backend=ORACLE)
-        report = evaluate(DisparityOracle(disparities), raw, split, settings, tmp_path / gt, size=native)
+        runtime = EvalRuntimeConfig(gt_cache_dir=str(tmp_path / "cache"), backend=ORACLE)
+        settings = EigenConfig(gt_source=gt)
+        report = evaluate(
+            DisparityOracle(disparities), raw, split, settings, tmp_path / gt, size=native, runtime=runtime
+        )
         results[gt] = report["metrics"]["abs_rel"]
     # The disparity is the dense GT itself: only the uint16 depth quantisation remains.
     assert results["dense"] < 1e-3
@@ -146,9 +163,9 @@ def test_gt_disparity_through_the_stereo_evaluation(tiny_dataset: Path, tmp_path
         # disp_occ_0 has every surface pixel; evaluated against the non-occluded disp_noc_0 (protocol).
         occ = read_uint16_png(root / "training" / "disp_occ_0" / f"{entry.frame:06d}_10.png")
         disparities.append(to_model_resolution(occ / occ.shape[1], MILD_SIZE))
-    settings = EvalConfig(protocol="kitti_stereo", backend=ORACLE)
     oracle = DisparityOracle(torch.stack(disparities))
-    report = evaluate(oracle, root, split, settings, tmp_path, size=MILD_SIZE)
+    runtime = EvalRuntimeConfig(backend=ORACLE)
+    report = evaluate(oracle, root, split, KittiStereoConfig(), tmp_path, size=MILD_SIZE, runtime=runtime)
     # Only the bilinear resize to model resolution and back blurs depth edges: a few bad pixels there
     # (about 1.6 % at the 2.2x downsample of MODEL_SIZE, where the pixels next to each edge go wrong).
     assert report["metrics"]["d1_all"] < 1.0
@@ -163,15 +180,15 @@ def test_gt_poses_through_the_odometry_evaluation(
     (target first) PoseNets, snippets of the window's length (one pass each) or chained."""
     root = tiny_dataset / "odometry"
     poses = read_poses(root / "poses" / "09.txt")
-    settings = EvalConfig(protocol="odometry", snippet_length=snippet_length, batch_size=2)
     report = evaluate(
         None,
         root,
         root / "test_files_09.txt",
-        settings,
+        OdometryConfig(snippet_length=snippet_length),
         tmp_path,
         posenet=PoseOracle(poses, num_frames),
         size=MODEL_SIZE,
+        runtime=EvalRuntimeConfig(batch_size=2, num_workers=0),
     )
     metrics = report["metrics"]
     assert metrics["ate_aligned"] < 1e-5 and metrics["ate_metric"] < 1e-5 and metrics["re"] < 1e-5
@@ -227,8 +244,8 @@ def test_eval_cli_writes_the_results(
         "data.synthetic.preset=tiny",
         f"paths.data_dir={tmp_path / 'data'}",
         f"hydra.run.dir={out}",
-        "eval.save_predictions=true",
-        "eval.num_workers=0",
+        "save_predictions=true",
+        "num_workers=0",
     )
     assert done.returncode == 0, done.stderr
     for name in OUR_FILES:
@@ -257,7 +274,7 @@ def test_eval_cli_bad_checkpoint_is_one_line(repo_root: Path, tiny_dataset: Path
     assert not any((out / name).exists() for name in OUR_FILES)
 
 
-# eval.py for each protocol: with the real-KITTI data configs (data=kitti_stereo / kitti_odom pointed at
+# eval.py for each protocol: with the real-KITTI data configs (data=kitti_stereo / kitti_odometry pointed at
 # the synthetic world's KITTI 2015 and odometry trees, as a user's KITTI copy would be) and with
 # data=synthetic, which switches to the protocol's part of the world. Every run starts at once.
 PROTOCOL_RUNS = {
@@ -304,8 +321,8 @@ def protocol_runs(
             *(o.format(root=tiny_dataset) for o in overrides),
             f"paths.data_dir={base / 'data'}",
             f"hydra.run.dir={out}",
-            "eval.save_predictions=true",
-            "eval.num_workers=0",
+            "save_predictions=true",
+            "num_workers=0",
         ]
         log = base / f"{out.name}.log"
         with log.open("wb") as handle:
@@ -365,9 +382,9 @@ def test_eval_cli_kitti_stereo(
     assert report["metrics"]["d1_all"] == pytest.approx(np.mean(expected), abs=1e-6)
     assert 0 < report["metrics"]["d1_all"] <= 100  # random weights: mostly wrong, not all
     assert set(report["metrics"]) == {"d1_all", "abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"}
-    assert (
-        "Godard et al." in (out / "metrics.md").read_text() or "published" in (out / "metrics.md").read_text()
-    )
+    table = (out / "metrics.md").read_text()
+    assert "GT disp_noc_0, depth 0.001-80 m, baseline 0.54 m, no crop" in table.splitlines()[0]
+    assert "Published rows: UnDEMoN 2.0 Table 2" in table and "| Monodepth " in table
 
 
 @pytest.mark.slow
@@ -419,8 +436,8 @@ def test_eval_cli_refuses_a_protocol_for_other_data(
     )
     assert done.returncode == 1, done.stderr
     assert done.stderr.strip() == (
-        "error: config key 'data.mode': eval.protocol=odometry reads odometry data, "
-        "but data.mode=kitti_stereo (eval=kitti_stereo evaluates that)"
+        "error: config key 'data.dataset._target_': eval.protocol=odometry reads KittiOdometryDataset data, "
+        "but data.dataset is KittiStereo2015Dataset (eval=kitti_stereo evaluates that)"
     )
     assert "Traceback" not in done.stdout + done.stderr
     assert not any((out / name).exists() for name in (*OUR_FILES, "per_snippet.csv"))
@@ -429,8 +446,13 @@ def test_eval_cli_refuses_a_protocol_for_other_data(
 def test_bad_checkpoint_writes_nothing(tiny_dataset: Path, tmp_path: Path) -> None:
     config = {
         "ckpt_path": str(tmp_path / "nope.ckpt"),
-        "data": {"root": str(tiny_dataset), "synthetic": {"preset": "tiny", "seed": 0}},
-        "eval": {"gt_cache_dir": str(tmp_path / "cache")},
+        "data": {
+            "dataset": {"_target_": "undemon.data.datasets.KittiRawDataset"},
+            "root": str(tiny_dataset),
+            "synthetic": {"preset": "tiny", "seed": 0},
+        },
+        "eval": {"protocol": "eigen"},
+        "gt_cache_dir": str(tmp_path / "cache"),
     }
     with pytest.raises(DataError, match=r"nope\.ckpt: checkpoint not found"):
         run_from_config(config, tmp_path / "out")
@@ -452,7 +474,15 @@ def test_unreadable_or_poseless_checkpoints_are_data_errors(checkpoint: Path, tm
 
 def test_unknown_eval_setting_names_the_key(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"eval\.max_dpeth"):
-        run_from_config({"ckpt_path": "x", "data": {}, "eval": {"max_dpeth": 50}}, tmp_path)
+        run_from_config(
+            {"ckpt_path": "x", "data": {}, "eval": {"protocol": "eigen", "max_dpeth": 50}}, tmp_path
+        )
+    with pytest.raises(ConfigError, match=r"'eval\.protocol': expected one of \('eigen', 'kitti_stereo'"):
+        run_from_config({"ckpt_path": "x", "data": {}, "eval": {"max_depth": 50}}, tmp_path)
+    with pytest.raises(ConfigError, match=r"'eval\.crop'"):
+        run_from_config(
+            {"ckpt_path": "x", "data": {}, "eval": {"protocol": "kitti_stereo", "crop": "garg"}}, tmp_path
+        )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -462,7 +492,8 @@ def test_unknown_eval_setting_names_the_key(tmp_path: Path) -> None:
 
 def test_published_rows_come_first_and_ours_last() -> None:
     table = comparison_table(
-        [{"method": "ours", "abs_rel": 0.5, "a1": 0.25}], published=published_rows("eigen")
+        [{"method": "ours", "abs_rel": 0.5, "a1": 0.25}],
+        published=published_rows(EIGEN_TABLES, EigenConfig()),
     )
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()]
     assert rows[0][:5] == ["Method", "Supervision", "Source", "Abs Rel", "Sq Rel"]
@@ -471,12 +502,18 @@ def test_published_rows_come_first_and_ours_last() -> None:
     assert rows[-2][:6] == ["UnDEMoN 2.0", "MS", "published", "0.1277", "1.0125", "5.3490"]
 
 
-def test_published_tables_by_protocol() -> None:
-    assert published_rows("eigen", 50.0)[-1].values["abs_rel"] == 0.121
-    assert published_rows("eigen", 60.0) == ()  # no published rows for another cap
-    assert published_rows("kitti_stereo")[0].values["d1_all"] == 30.272
-    undemon2 = published_rows("odometry")[0]
+def test_published_tables_by_protocol_settings() -> None:
+    assert published_rows(EIGEN_TABLES, EigenConfig(max_depth=50.0))[-1].values["abs_rel"] == 0.121
+    # The paper has no rows at another cap, crop, GT source or scaling: none, and the caption says so.
+    for other in ({"max_depth": 60.0}, {"crop": "eigen"}, {"gt_source": "dense"}, {"median_scaling": True}):
+        assert published_rows(EIGEN_TABLES, EigenConfig(**other)) == (), other
+        caption = published_caption(EIGEN_TABLES, EigenConfig(**other))
+        assert caption.startswith("Published rows: none at these settings; UnDEMoN 2.0 Table 1"), caption
+    assert published_rows(KITTI_STEREO_TABLES, KittiStereoConfig())[0].values["d1_all"] == 30.272
+    assert published_rows(KITTI_STEREO_TABLES, KittiStereoConfig(stereo_baseline=None)) == ()
+    undemon2 = published_rows(ODOMETRY_TABLES, OdometryConfig())[0]
     assert undemon2.method == "UnDEMoN 2.0" and undemon2.values["07/t_ate"] == 0.0730
+    assert published_rows(ODOMETRY_TABLES, OdometryConfig(snippet_length=5)) == ()
 
 
 @pytest.mark.slow
@@ -489,13 +526,14 @@ def test_eval_reproduces_the_training_test_metrics(
     from lightning.pytorch import Trainer
 
     from undemon.checkpoint import build_nets
-    from undemon.data.datamodule import KittiDataModule
+    from undemon.data.datamodule import StereoDataModule
     from undemon.model import UnDEMoN
 
     hparams = torch.load(checkpoint, weights_only=True)["hyper_parameters"]
     model = UnDEMoN(**hparams)
     model.load_state_dict(torch.load(checkpoint, weights_only=True)["state_dict"])
     data = {
+        "dataset": {"_target_": "undemon.data.datasets.KittiRawDataset"},
         "root": str(tiny_dataset),
         "synthetic": {"preset": "tiny", "seed": 0},
         "height": MODEL_SIZE[0],
@@ -511,7 +549,7 @@ def test_eval_reproduces_the_training_test_metrics(
         enable_progress_bar=False,
         enable_model_summary=False,
     )
-    trainer.test(model, datamodule=KittiDataModule(data), verbose=False)
+    trainer.test(model, datamodule=StereoDataModule(data), verbose=False)
     logged = {
         k.removeprefix("test/"): float(v)
         for k, v in trainer.callback_metrics.items()
@@ -521,7 +559,7 @@ def test_eval_reproduces_the_training_test_metrics(
     dispnet, _, _ = build_nets(checkpoint)
     raw = tiny_dataset / "raw"
     report = evaluate(
-        dispnet, raw, raw / "splits" / "test_files.txt", EvalConfig(), tmp_path, size=MODEL_SIZE
+        dispnet, raw, raw / "splits" / "test_files.txt", EigenConfig(), tmp_path, size=MODEL_SIZE
     )
     for name, value in report["metrics"].items():
         assert value == pytest.approx(logged[name], rel=1e-5), name

@@ -157,7 +157,12 @@ def odometry_checkpoint(tmp_path_factory: pytest.TempPathFactory, tiny_dataset: 
     from undemon.model import UnDEMoN
 
     torch.manual_seed(0)
-    data = {"root": str(tiny_dataset), "synthetic": {"preset": "tiny", "seed": 0}, "num_frames": 3}
+    data = {
+        "dataset": {"_target_": "undemon.data.datasets.KittiRawDataset"},
+        "root": str(tiny_dataset),
+        "synthetic": {"preset": "tiny", "seed": 0},
+        "num_frames": 3,
+    }
     model = UnDEMoN(model={"name": "d_dis_p"}, height=64, width=192, num_frames=3, data=data)
     path = tmp_path_factory.mktemp("odom_ckpt") / "last.ckpt"
     torch.save({"state_dict": model.state_dict(), "hyper_parameters": dict(model.hparams)}, path)
@@ -179,7 +184,7 @@ def test_eval_py_odometry_reports_whole_sequence_metrics(
             "eval=odometry",
             "eval.segment_lengths=[1,2]",
             "eval.segment_step=1",
-            "eval.num_workers=0",
+            "num_workers=0",
             f"paths.data_dir={tmp_path / 'data'}",
             f"hydra.run.dir={out}",
         ],
@@ -246,7 +251,8 @@ def test_the_checkpoints_data_is_evaluated_and_data_keys_change_it(
             "ckpt_path": str(odometry_checkpoint),
             "data": None,
             "data_overrides": {},
-            "eval": {"num_workers": 0},
+            "eval": {"protocol": "eigen"},
+            "num_workers": 0,
         }
     )
     report = run_from_config(cfg, tmp_path / "a")
@@ -273,7 +279,9 @@ def test_a_checkpoint_without_its_data_asks_for_data(odometry_checkpoint: Path, 
     del old["hyper_parameters"]["data"]
     path = tmp_path / "old.ckpt"
     torch.save(old, path)
-    cfg = OmegaConf.create({"ckpt_path": str(path), "data": None, "eval": {"num_workers": 0}})
+    cfg = OmegaConf.create(
+        {"ckpt_path": str(path), "data": None, "eval": {"protocol": "eigen"}, "num_workers": 0}
+    )
     with pytest.raises(ConfigError, match=r"config key 'data': .*old.ckpt does not record the data"):
         run_from_config(cfg, tmp_path / "out")
     assert not (tmp_path / "out").exists()

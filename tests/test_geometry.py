@@ -16,7 +16,7 @@ from undemon.geometry import (
     mat_to_pose_vec,
     pose_vec_to_mat,
     pyramid_intrinsics,
-    scale_intrinsics,
+    scale_intrinsics_corner_origin,
     warp_horizontal,
 )
 
@@ -195,9 +195,9 @@ def test_pose_accepts_leading_dims() -> None:
 # ----------------------------------------------------------------------------------- intrinsics
 
 
-def test_scale_intrinsics_hand_values_and_per_batch_factors() -> None:
+def test_scale_intrinsics_corner_origin_hand_values_and_per_batch_factors() -> None:
     K = torch.tensor([[[721.5, 0.0, 609.6], [0.0, 721.5, 172.9], [0.0, 0.0, 1.0]]]).repeat(2, 1, 1)
-    out = scale_intrinsics(K, torch.tensor([0.5, 0.25]), 0.4)
+    out = scale_intrinsics_corner_origin(K, torch.tensor([0.5, 0.25]), 0.4)
     torch.testing.assert_close(
         out[0], torch.tensor([[360.75, 0.0, 304.8], [0.0, 288.6, 69.16], [0.0, 0.0, 1.0]])
     )

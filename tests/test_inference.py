@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import undemon.inference as inference
-from undemon.config import EvalConfig
+from undemon.config import EvalRuntimeConfig
 from undemon.errors import ConfigError, UndemonError
 from undemon.inference import CPU_BACKEND, predict_disparity, prepare_dispnet, resolve_backend
 from undemon.nets import DispNet
@@ -56,7 +56,7 @@ def test_bf16_is_within_the_tolerance_and_opt_in(net_and_images) -> None:
     prepared = prepare_dispnet(_copy(net), CPU, "eager", "bf16-mixed")
     diff = float((prepared(images)[0] - reference).abs().max())
     assert 0 < diff <= inference.INFERENCE_TOLERANCE
-    assert EvalConfig().precision == "32-true"
+    assert EvalRuntimeConfig().precision == "32-true"
 
 
 def test_a_shape_specialised_backend_pads_the_last_batch_instead_of_building_again(
@@ -93,13 +93,13 @@ def test_backend_choice_and_errors() -> None:
         resolve_backend("jit", torch.device("cuda"), "eval.backend")
     with pytest.raises(ConfigError, match=r"'backend'.*expected one of auto, eager, jit"):
         prepare_dispnet(DispNet(), CPU, "tensorrt")
-    with pytest.raises(ConfigError, match=r"'eval\.precision'.*expected one of 32-true, bf16-mixed"):
-        prepare_dispnet(DispNet(), CPU, "eager", "fp16", prefix="eval.")
+    with pytest.raises(ConfigError, match=r"'precision'.*expected one of 32-true, bf16-mixed"):
+        prepare_dispnet(DispNet(), CPU, "eager", "fp16")
     with pytest.raises(ConfigError, match=r"'precision'.*32-true precision only"):
         prepare_dispnet(DispNet(), CPU, "onnxruntime", "bf16-mixed")
     for key, value in (("backend", "tensorrt"), ("precision", "16-mixed")):
-        with pytest.raises(ConfigError, match=f"'eval.{key}'"):
-            EvalConfig(**{key: value}).validate()
+        with pytest.raises(ConfigError, match=f"'{key}'"):
+            EvalRuntimeConfig(**{key: value}).validate()
 
 
 @pytest.mark.slow

@@ -17,7 +17,7 @@ from undemon.data.datasets import (
     KittiStereo2015Dataset,
     collate,
     mirror_intrinsics,
-    scale_intrinsics,
+    resize_intrinsics_pixel_centres,
 )
 from undemon.errors import DataError
 from undemon.kitti.calib import load_odometry_calib, load_raw_calib, read_calib_file
@@ -181,16 +181,18 @@ def test_load_odometry_calib(tmp_path: Path) -> None:
     np.testing.assert_allclose(calib.Tr_velo_to_cam[:3, 3], [0, -0.08, -0.27])
 
 
-def test_scale_intrinsics_hand_value() -> None:
+def test_resize_intrinsics_pixel_centres_hand_value() -> None:
     K = np.array([[721.5377, 0, 609.5593], [0, 721.5377, 172.854], [0, 0, 1]])
-    out = scale_intrinsics(K, (375, 1242), (256, 512))
+    out = resize_intrinsics_pixel_centres(K, (375, 1242), (256, 512))
     sx, sy = 512 / 1242, 256 / 375
     np.testing.assert_allclose(out[0], [721.5377 * sx, 0, 610.0593 * sx - 0.5])
     np.testing.assert_allclose(out[1], [0, 721.5377 * sy, 173.354 * sy - 0.5])
     np.testing.assert_allclose(out[:2], [[297.44549, 0, 250.98982], [0, 492.56974, 117.84300]], atol=1e-5)
     # The image centre stays the centre: (W-1)/2 maps to (W'-1)/2.
     centre = np.array([[1.0, 0, 620.5], [0, 1, 187.0], [0, 0, 1]])
-    np.testing.assert_allclose(scale_intrinsics(centre, (375, 1242), (256, 512))[:2, 2], [255.5, 127.5])
+    np.testing.assert_allclose(
+        resize_intrinsics_pixel_centres(centre, (375, 1242), (256, 512))[:2, 2], [255.5, 127.5]
+    )
     np.testing.assert_allclose(mirror_intrinsics(K, 1242)[0, 2], 1241 - 609.5593)
 
 

@@ -1,4 +1,4 @@
-"""End to end on the KITTI-shaped trees (issue 15, item 4): the paper's recipe trains ``d``, ``d_dis`` and
+"""End to end on the KITTI-shaped trees: the paper's recipe trains ``d``, ``d_dis`` and
 ``d_dis_p`` on the filtered shipped lists and writes metrics.json; eval.py evaluates the Eigen, KITTI 2015
 and odometry protocols on them. Slow tests; the network input is reduced to 64x192 for the CPU.
 
@@ -95,7 +95,7 @@ def test_eval_py_on_the_covered_eigen_lines(
         "data=kitti_eigen",
         f"data.root={kitti_world / 'raw'}",
         f"split={split}",
-        "eval.num_workers=0",
+        "num_workers=0",
         f"paths.data_dir={tmp_path / 'data'}",
         f"hydra.run.dir={out}",
     )
@@ -116,7 +116,7 @@ def test_eval_py_kitti_stereo_on_its_tree(
         "eval=kitti_stereo",
         f"data.root={kitti_world / 'kitti_stereo'}",
         f"split={kitti_world / 'kitti_stereo/splits/kitti_stereo/test_files.txt'}",
-        "eval.num_workers=0",
+        "num_workers=0",
         f"paths.data_dir={tmp_path / 'data'}",
         f"hydra.run.dir={out}",
     )
@@ -135,7 +135,7 @@ def test_eval_py_odometry_on_its_tree(trained: dict[str, Path], kitti_world: Pat
         "eval.snippet_length=3",
         f"data.root={kitti_world / 'odometry'}",
         f"split={kitti_world / 'odometry/splits/odometry/test_files_09.txt'}",
-        "eval.num_workers=0",
+        "num_workers=0",
         f"paths.data_dir={tmp_path / 'data'}",
         f"hydra.run.dir={out}",
     )

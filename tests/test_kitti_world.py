@@ -15,7 +15,7 @@ import torch
 from undemon.cli.kitti import archives_text
 from undemon.cli.kitti import main as kitti_main
 from undemon.data import synthetic
-from undemon.data.datamodule import KittiDataModule
+from undemon.data.datamodule import StereoDataModule
 from undemon.kitti.calib import load_odometry_calib, load_raw_calib
 from undemon.kitti.files import read_image_size, read_poses
 from undemon.kitti.layout import RawLayout
@@ -104,10 +104,10 @@ def test_lidar_ground_truth_matches_the_rendered_depth(kitti_world: Path) -> Non
 def test_the_datamodule_reads_the_filtered_shipped_lists(
     kitti_world: Path, num_frames: int, caplog: pytest.LogCaptureFixture
 ) -> None:
-    dm = KittiDataModule(
+    dm = StereoDataModule(
         {
+            "dataset": {"_target_": "undemon.data.datasets.KittiRawDataset"},
             "root": str(kitti_world / "raw"),
-            "mode": "raw",
             "train_split": f"splits/{TRAIN_LIST}",
             "val_split": "splits/eigen_full/val_files.txt",
             "test_split": "splits/eigen/test_files.txt",
@@ -152,13 +152,13 @@ def test_jpeg_worlds_are_read_with_image_ext_jpg(tmp_path: Path) -> None:
     synthetic.generate_kitti(tmp_path / "w", spec)
     images = sorted((tmp_path / "w/raw/2011_09_26/2011_09_26_drive_0002_sync/image_02/data").iterdir())
     assert [p.name for p in images] == ["0000000000.jpg"]
-    dm = KittiDataModule(
+    dm = StereoDataModule(
         {
+            "dataset": {"_target_": "undemon.data.datasets.KittiRawDataset", "image_ext": "jpg"},
             "root": str(tmp_path / "w/raw"),
             "test_split": "splits/eigen/test_files.txt",
             "height": 64,
             "width": 192,
-            "image_ext": "jpg",
             "num_workers": 0,
             "batch_size": 1,
         }

@@ -373,12 +373,14 @@ def test_compiled_losses_match_eager() -> None:
 
 
 def test_post_processed_validation_uses_the_flip_averaged_disparity(monkeypatch: pytest.MonkeyPatch) -> None:
-    """``metrics.post_process`` feeds eval.py's post-processing of (disp, disp of the flipped image)."""
-    from undemon.config import MetricsConfig
+    """``eval.post_process`` feeds eval.py's post-processing of (disp, disp of the flipped image)."""
+    from undemon.config import DepthProtocolConfig
     from undemon.inference import disparity_to_depth_at_gt, post_process_disparity
 
     torch.manual_seed(0)
-    model = make_model("d", metrics=MetricsConfig(crop="none", post_process=True)).eval()
+    protocol = DepthProtocolConfig(crop="none", post_process=True)
+    cfg = ModelConfig(name="d", nets=["dispnet"], init_disp=0.03)
+    model = UnDEMoN(cfg, height=H, width=W, num_frames=3, protocol=protocol).eval()
     monkeypatch.setattr(model, "log_dict", lambda *a, **k: None)
     batch = make_batch(b=2)
     gt = torch.rand(2, H, W) * 20 + 5

@@ -197,7 +197,7 @@ class _Samples(Dataset):
 
 
 class _DataModule(pl.LightningDataModule):
-    """Shuffled train data with an own augmentation generator, like undemon's KittiDataModule."""
+    """Shuffled train data with an own augmentation generator, like undemon's StereoDataModule."""
 
     def __init__(self, num_workers: int) -> None:
         super().__init__()

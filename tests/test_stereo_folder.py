@@ -18,7 +18,7 @@ from oracles import ORACLE, DisparityOracle
 from PIL import Image
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from undemon.config import EvalConfig
+from undemon.config import EvalRuntimeConfig, StereoFolderConfig
 from undemon.data.stereo_folder import StereoFolderDataset, read_disparity, read_pfm, write_pfm
 from undemon.errors import ConfigError, DataError
 from undemon.eval.runner import evaluate, run_from_config
@@ -215,8 +215,8 @@ def test_gt_fed_back_through_the_stereo_folder_evaluation(tmp_path: Path) -> Non
     truth = [gt, (gt * 2).astype(np.uint8).astype(np.float32)]
     oracle = DisparityOracle(torch.stack([torch.from_numpy(t) / NATIVE[1] for t in truth]))
     out = tmp_path / "out"
-    settings = EvalConfig(protocol="stereo_folder", backend=ORACLE)
-    report = evaluate(oracle, root, None, settings, out, size=NATIVE)
+    settings, runtime = StereoFolderConfig(), EvalRuntimeConfig(backend=ORACLE)
+    report = evaluate(oracle, root, None, settings, out, size=NATIVE, runtime=runtime)
     assert report["metrics"]["epe"] == pytest.approx(0.0, abs=1e-5)
     assert report["metrics"]["bad1"] == 0.0 and report["metrics"]["d1_all"] == 0.0
     assert report["counts"] == {"num_images": 2, "num_skipped": 0, "num_without_gt": 1}
@@ -233,10 +233,12 @@ def test_gt_fed_back_through_the_stereo_folder_evaluation(tmp_path: Path) -> Non
     }
     table = (out / "metrics.md").read_text()
     assert "2 pairs of" in table and "bad-3px (%)" in table and "EPE (px)" in table
+    assert "(GT disp/ in px at native size, no crop, no scaling)" in table.splitlines()[0]
+    assert "Published rows: none for this protocol." in table
 
     # A prediction 4 px too large everywhere: every valid pixel is bad-3, and D1-bad (GT < 80 px).
     shifted = DisparityOracle(torch.stack([torch.from_numpy(t + 4.0) / NATIVE[1] for t in truth]))
-    report = evaluate(shifted, root, None, settings, tmp_path / "o2", size=NATIVE)
+    report = evaluate(shifted, root, None, settings, tmp_path / "o2", size=NATIVE, runtime=runtime)
     assert report["metrics"]["epe"] == pytest.approx(4.0, rel=1e-5)
     assert report["metrics"]["bad3"] == pytest.approx(100.0)
     assert report["metrics"]["d1_all"] == pytest.approx(100.0)
@@ -244,11 +246,15 @@ def test_gt_fed_back_through_the_stereo_folder_evaluation(tmp_path: Path) -> Non
 
 def test_eval_config_for_a_stereo_folder_names_the_key(tmp_path: Path) -> None:
     root = write_rig(tmp_path / "rig", disp={"a.npy": ramp()})
-    folder = {"root": str(root), "mode": "stereo_folder", "synthetic": None}
-    with pytest.raises(ConfigError, match=r"data\.mode.*eval=stereo_folder evaluates that"):
+    folder = {"dataset": {"_target_": "undemon.data.stereo_folder.StereoFolderDataset"}, "root": str(root)}
+    with pytest.raises(ConfigError, match=r"data\.dataset\._target_.*eval=stereo_folder evaluates that"):
         run_from_config({"ckpt_path": "x", "data": folder, "eval": {"protocol": "eigen"}}, tmp_path / "o")
-    synthetic = {"root": str(root), "synthetic": {"preset": "tiny", "seed": 0}}
-    with pytest.raises(ConfigError, match=r"'data'.*data=stereo_folder data\.root=DIR"):
+    synthetic = {
+        "dataset": {"_target_": "undemon.data.datasets.KittiRawDataset"},
+        "root": str(root),
+        "synthetic": {"preset": "tiny", "seed": 0},
+    }
+    with pytest.raises(ConfigError, match=r"'data'.*synthetic world has none of.*left/, right/ and calib"):
         run_from_config(
             {"ckpt_path": "x", "data": synthetic, "eval": {"protocol": "stereo_folder"}}, tmp_path / "o"
         )
@@ -258,7 +264,8 @@ def test_eval_config_for_a_stereo_folder_names_the_key(tmp_path: Path) -> None:
 def test_a_missing_folder_names_data_root_and_the_layout(tmp_path: Path) -> None:
     from undemon.config import DataConfig
 
-    config = DataConfig(root=str(tmp_path / "nope"), mode="stereo_folder", num_frames=1)
+    folder = {"_target_": "undemon.data.stereo_folder.StereoFolderDataset"}
+    config = DataConfig(dataset=folder, root=str(tmp_path / "nope"), num_frames=1)
     with pytest.raises(ConfigError, match=r"'data\.root'.*nope does not exist.*left/, right/ and calib"):
         config.validate()
 
@@ -330,7 +337,7 @@ def test_readme_lines_train_and_evaluate_a_stereo_folder(tmp_path: Path) -> None
     evaluate_args = [a.replace("RUN", str(run_dir)) for a in readme_command("eval.py", "eval=stereo_folder")]
     assert evaluate_args == [f"ckpt_path={run_dir}/checkpoints/last.ckpt", "eval=stereo_folder"]
     out = tmp_path / "eval"
-    done = _python("eval.py", [*evaluate_args, f"hydra.run.dir={out}", "eval.num_workers=0"], tmp_path)
+    done = _python("eval.py", [*evaluate_args, f"hydra.run.dir={out}", "num_workers=0"], tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     report = json.loads((out / "eval_metrics.json").read_text())
     assert report["protocol"] == "stereo_folder" and report["counts"]["num_images"] == 3

@@ -174,13 +174,13 @@ def test_multirun_gives_every_job_its_own_run_dir(tiny_dataset: Path, tmp_path: 
 def test_training_on_odometry_data_validates_and_tests_the_poses(
     compose_train, tiny_dataset: Path, tmp_path: Path
 ) -> None:
-    """data.mode=odometry: validation and test report snippet pose errors (no depth GT, no depth
+    """data=synthetic_odometry: validation and test report snippet pose errors (no depth GT, no depth
     baseline) and the best checkpoint is ranked by val/ate_aligned."""
     split = tmp_path / "odom_split.txt"
     split.write_text("9 1 l\n9 2 l\n9 3 l\n")  # frames with both neighbours in the 5-frame sequence
     cfg = compose_train(
         *smoke_overrides(tiny_dataset, steps=2),
-        "data.mode=odometry",
+        "data=synthetic_odometry",
         f"data.train_split={split}",
         f"data.val_split={split}",
         f"data.test_split={split}",

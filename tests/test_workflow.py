@@ -1,4 +1,4 @@
-"""Issue 16's training workflow end to end: HParams read back from the event file, progress lines, loggers by
+"""The training workflow end to end: HParams read back from the event file, progress lines, loggers by
 ``_target_``, the debug group, fine-tuning (``init_from``), ``ckpt_path=``, sweep folders named by their
 overrides, the Optuna search, the odometry trajectory image and the lr tags."""
 
@@ -93,7 +93,7 @@ def scalars(run_dir: Path) -> dict[str, float]:
 def finished_run(tmp_path_factory: pytest.TempPathFactory, tiny_dataset: Path) -> tuple[Path, dict]:
     """One finished smoke run (model d, 2 steps, TensorBoard), shared by the tests below."""
     tmp = tmp_path_factory.mktemp("finished")
-    result = run(compose_train(tmp, *smoke(tiny_dataset), "tags=[issue16,smoke]"))
+    result = run(compose_train(tmp, *smoke(tiny_dataset), "tags=[workflow,smoke]"))
     return tmp / "run", result
 
 
@@ -105,7 +105,7 @@ def test_hparams_view_holds_the_final_metrics_of_a_finished_run(finished_run: tu
     assert {"experiment", "session_start_info", "session_end_info"} <= set(plugin)
     hparams = plugin["session_start_info"].session_start_info.hparams
     assert hparams["model.name"].string_value == "d"
-    assert hparams["seed"].number_value == 0 and hparams["tags"].string_value == "issue16,smoke"
+    assert hparams["seed"].number_value == 0 and hparams["tags"].string_value == "workflow,smoke"
     assert hparams["data.height"].number_value == 64 and "overrides" in hparams
     tags = [info.name.tag for info in plugin["experiment"].experiment.metric_infos]
     assert "hp/test/abs_rel" in tags and "hp/val/abs_rel" in tags
@@ -113,7 +113,7 @@ def test_hparams_view_holds_the_final_metrics_of_a_finished_run(finished_run: tu
     values = scalars(run_dir)
     assert values["hp/test/abs_rel"] == pytest.approx(metrics["test"]["abs_rel"], rel=1e-6)
     assert values["hp/val/a1"] == pytest.approx(metrics["val"]["a1"], rel=1e-6)
-    assert metrics["tags"] == ["issue16", "smoke"] and result["tags"] == ["issue16", "smoke"]
+    assert metrics["tags"] == ["workflow", "smoke"] and result["tags"] == ["workflow", "smoke"]
 
 
 def test_config_tree_and_lr_tags(finished_run: tuple[Path, dict]) -> None:
@@ -327,14 +327,14 @@ def test_sweep_jobs_are_named_by_their_overrides_and_optuna_minimises_val_abs_re
 
 
 def test_odometry_runs_draw_the_validation_trajectory(tiny_dataset: Path, tmp_path: Path) -> None:
-    """data.mode=odometry with PoseNet: TensorBoard gets val_trajectory/09 and the three lr tags."""
+    """data=synthetic_odometry with PoseNet: TensorBoard gets val_trajectory/09 and the three lr tags."""
     split = tmp_path / "odom_split.txt"
     split.write_text("9 1 l\n9 2 l\n9 3 l\n")
     cfg = compose_train(
         tmp_path,
         *smoke(tiny_dataset),
         "model=d_dis_p",
-        "data.mode=odometry",
+        "data=synthetic_odometry",
         f"data.train_split={split}",
         f"data.val_split={split}",
         f"data.test_split={split}",

@@ -6,4 +6,4 @@ progress_bar:
   _target_: undemon.callbacks.StepProgress
   mode: auto            # auto | bar | lines
   every_n_seconds: 30
-  metric: ${undemon_val_monitor:${data.mode}}
+  metric: ${undemon_val_monitor:${data.dataset._target_}}

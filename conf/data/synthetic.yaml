@@ -1,16 +1,10 @@
-# The synthetic KITTI-like world (undemon.data.synthetic), in the KITTI raw layout. prepare_data()
-# generates it under `root` when it is missing; the experiment picks the preset and the sizes.
+# The synthetic KITTI-like world (undemon.data.synthetic), its KITTI raw tree (<root>/raw) read by
+# undemon.data.datasets.KittiRawDataset. prepare_data() generates the world under `root` when it is
+# missing; the experiment picks the preset, the sizes and the dataset's options (gt_source, cache_mb).
+# Null splits: the world's own lists (<root>/raw/splits/{train,val,test}_files.txt).
+dataset:
+  _target_: undemon.data.datasets.KittiRawDataset
 root: ${paths.data_dir}/synthetic/${data.synthetic.preset}
-mode: raw
-train_split: null   # root/raw/splits/{train,val,test}_files.txt
-val_split: null
-test_split: null
-height: 64
-width: 128
-num_frames: 3
-gt_source: lidar_x
-batch_size: 8
-num_workers: 2
 synthetic:
   preset: default
   seed: 0

@@ -8,8 +8,9 @@ data:
   width: 128
   batch_size: 8    # monodepth's 8; the paper states none, paper_kitti takes UnDEMoN v1's 4
   num_workers: 1
-  gt_source: dense # val/test on the world's exact camera depth, not LiDAR-x (eval.py gives LiDAR-x)
-  cache_mb: 256    # decoded images kept in memory: no PNG decoded twice (not in the paper)
+  dataset:
+    gt_source: dense # val/test on the world's exact camera depth, not LiDAR-x (eval.py gives LiDAR-x)
+    cache_mb: 256    # decoded images kept in memory: no PNG decoded twice (not in the paper)
   augment:
     enabled: false # no flips/crops/colour changes: they slowed learning in a run this short
 

@@ -1,13 +1,16 @@
 """Every configuration schema of the project (typed dataclasses), registered in Hydra's ConfigStore.
 
 One home for the schemas of ``train.py`` (:class:`TrainConfig`: model, data with its augmentation and
-synthetic world, trainer, logger, paths), ``eval.py`` (:class:`EvalRunConfig` with the protocol
-:class:`EvalConfig`), ``predict.py`` (:class:`PredictConfig`) and ``undemon-export``
-(:class:`ExportConfig`). Each primary YAML (``conf/train.yaml``, ``eval.yaml``, ``predict.yaml``) lists
-its schema first in its defaults list, so every group option and override is merged *into a typed
-node*: a misspelt key (``model.loss.lambda_lr_typo=1``, ``data.hieght=64``, ``eval.typo=1``) or a
-wrongly typed value fails at composition, before anything runs. ``callbacks`` is the one untyped mapping
-(each entry is an instantiable ``_target_`` node owned by ``conf/callbacks/``).
+synthetic world, the depth protocol of validation, trainer, logger, paths), ``eval.py``
+(:class:`EvalRunConfig` with one schema per protocol, :data:`PROTOCOLS`), ``predict.py``
+(:class:`PredictConfig`) and ``undemon-export`` (:class:`ExportConfig`). Each primary YAML
+(``conf/train.yaml``, ``eval.yaml``, ``predict.yaml``) lists its schema first in its defaults list and
+each ``conf/eval/<protocol>.yaml`` its protocol's, so every group option and override is merged *into a
+typed node*: a misspelt key (``model.loss.lambda_lr_typo=1``, ``data.hieght=64``, ``eval.typo=1``,
+``eval.crop`` with ``eval=odometry``) or a wrongly typed value fails at composition, before anything
+runs. Untyped are ``callbacks`` (each entry an instantiable ``_target_`` node owned by
+``conf/callbacks/``) and ``data.dataset`` (the dataset class and its own options, checked against the
+class's signature at start-up).
 
 The entry points call :func:`register_configs` (schemas and the ``undemon_*`` resolvers) before Hydra
 composes; tests do the same in ``tests/conftest.py``.
@@ -20,11 +23,10 @@ allowed net combination, ...) live in :func:`validate_train_config` and raise
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
@@ -32,25 +34,36 @@ from omegaconf.errors import OmegaConfBaseException
 
 from undemon.errors import ConfigError
 
+if TYPE_CHECKING:
+    from undemon.data.base import StereoDataset
+
 __all__ = [
     "L3AP_FORMS",
     "NETS",
+    "PROTOCOLS",
     "AugmentConfig",
     "CameraInfo",
     "DataConfig",
-    "EvalConfig",
+    "DepthProtocolConfig",
+    "DispNetProtocolConfig",
+    "EigenConfig",
     "EvalRunConfig",
+    "EvalRuntimeConfig",
     "ExportConfig",
+    "KittiStereoConfig",
     "LossConfig",
     "LrMultConfig",
-    "MetricsConfig",
     "ModelConfig",
+    "OdometryConfig",
     "OptimConfig",
     "PathsConfig",
     "PredictConfig",
+    "ProtocolConfig",
+    "StereoFolderConfig",
     "SyntheticConfig",
     "TrainConfig",
     "TrainerConfig",
+    "protocol_config",
     "register_configs",
     "to_dataclass",
     "validate_train_config",
@@ -125,19 +138,6 @@ class OptimConfig:
 
 
 @dataclass
-class MetricsConfig:
-    """Depth evaluation protocol (:class:`~undemon.eval.metrics.DepthMetrics`): validation and test during
-    training (``model.metrics``) and, extended by :class:`EvalConfig`, ``eval.py``."""
-
-    crop: str = "garg"  # garg | eigen | none
-    min_depth: float = 1e-3
-    max_depth: float = 80.0
-    median_scaling: bool = False
-    #: monodepth's flip post-processing (``eval.post_process`` of eval.py) for validation and test.
-    post_process: bool = False
-
-
-@dataclass
 class SpeedConfig:
     """Speed options that leave the training maths unchanged (measured in benchmarks/README.md).
 
@@ -172,7 +172,6 @@ class ModelConfig:
     nonfinite_patience: int = 5
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
-    metrics: MetricsConfig = field(default_factory=MetricsConfig)
     speed: SpeedConfig = field(default_factory=SpeedConfig)
 
 
@@ -189,24 +188,6 @@ class CameraInfo:
 
 
 # ---------------------------------------------------------------------------------------------- data
-#: Data modes: KITTI raw drives, KITTI 2015 stereo, odometry sequences, a folder of your own stereo pairs.
-DATA_MODES: tuple[str, ...] = ("raw", "kitti_stereo", "odometry", "stereo_folder")
-#: The modes the synthetic world has data for (one sub-folder each, ``undemon.data.synthetic.SUBTREES``).
-SYNTHETIC_MODES: tuple[str, ...] = ("raw", "kitti_stereo", "odometry")
-
-
-def _deprecated_value(key: str, value: str, aliases: dict[str, str]) -> str:
-    """The current spelling of a renamed value, with a warning naming the key."""
-    if value in aliases:
-        warnings.warn(
-            f"config key '{key}': {value!r} is deprecated, use {aliases[value]!r}",
-            DeprecationWarning,
-            stacklevel=3,
-        )
-        return aliases[value]
-    return value
-
-
 @dataclass
 class AugmentConfig:
     """Probabilities and ranges of :class:`Augmenter` (defaults = the paper)."""
@@ -251,34 +232,35 @@ class SyntheticConfig:
 
 @dataclass
 class DataConfig:
-    """Configuration of :class:`~undemon.data.datamodule.KittiDataModule` (the ``data`` group).
+    """Configuration of :class:`~undemon.data.datamodule.StereoDataModule` (the ``data`` group).
+
+    The keys every dataset shares; the dataset itself and its own options are the ``dataset`` node.
 
     Attributes:
-        root: dataset root (see :mod:`undemon.data.datamodule`; the synthetic world's root with
-            ``synthetic``).
-        mode: ``raw`` | ``kitti_stereo`` | ``odometry`` | ``stereo_folder`` (:data:`DATA_MODES`).
-        train_split, val_split, test_split: split lists (``None`` = the mode's default, see
-            :func:`undemon.data.datamodule.default_splits`; a ``None``
-            default val/test split means no such loader).
+        dataset: ``{_target_: <dataset class>, <option>: <value>, ...}``: an importable subclass of
+            :class:`~undemon.data.base.StereoDataset` and its own constructor arguments (e.g. the KITTI
+            raw dataset's ``gt_source``, ``image_ext``, ``cache_mb``), checked at start-up against its
+            signature (the contract: :mod:`undemon.data.base`).
+        root: dataset root (the synthetic world's root with ``synthetic``: the dataset reads its
+            sub-folder :attr:`~undemon.data.base.StereoDataset.synthetic_tree`).
+        train_split, val_split, test_split: split lists (absolute, ``pkg://<name>`` for a shipped one, or
+            relative to the dataset root). ``None``: the synthetic world's list with ``synthetic``
+            (:attr:`~undemon.data.base.StereoDataset.synthetic_splits`), else no such split (no val or
+            test loader; a dataset that needs no list trains on every sample).
         height, width: network resolution, multiples of 32.
         num_frames: temporal snippet length for training/validation (1 = stereo only, 2 = ``t, t+1``,
-            3 = ``t-1, t, t+1``; odometry also takes larger odd lengths).
-        test_num_frames: snippet length of the test loader; ``None`` = 1 for depth (raw, kitti_stereo,
-            stereo_folder) and ``num_frames`` for odometry (pose evaluation).
-        image_ext: ``png`` | ``jpg`` | ``auto`` (whichever exists, PNG first).
-        gt_source: raw-mode val/test depth GT: ``lidar_x`` (the protocol's LiDAR GT), ``camera_z`` (the
-            same scan, camera depth), ``dense`` (``proj_depth/groundtruth``) or ``none``.
+            3 = ``t-1, t, t+1``; a dataset with pose ground truth also takes larger odd lengths).
+        test_num_frames: snippet length of the test loader; ``None`` = ``num_frames`` for a dataset with
+            pose ground truth (pose evaluation), else 1.
         batch_size: samples per device and step (all loaders).
         num_workers, pin_memory: DataLoader settings (pinning only when CUDA is available).
         check_files: resolve every image of every split at setup, so a missing file fails at once.
-        cache_mb: decoded, resized images kept in memory per dataset and loader worker (LRU), in MB;
-            0 = decode every time. Worth it when the images at network size fit (the synthetic world).
         augment: :class:`AugmentConfig` for training batches.
         synthetic: :class:`SyntheticConfig`, or ``None`` for real data.
     """
 
-    root: str = "data/synthetic"
-    mode: str = "raw"
+    dataset: dict[str, Any] = MISSING
+    root: str = MISSING
     train_split: str | None = None
     val_split: str | None = None
     test_split: str | None = None
@@ -286,63 +268,72 @@ class DataConfig:
     width: int = 512
     num_frames: int = 3
     test_num_frames: int | None = None
-    image_ext: str = "auto"
-    gt_source: str = "lidar_x"
     batch_size: int = 8
     num_workers: int = 4
     pin_memory: bool = True
     check_files: bool = True
-    cache_mb: float = 0.0
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     synthetic: SyntheticConfig | None = None
 
+    def dataset_class(self, prefix: str = "data") -> type[StereoDataset]:
+        """The class ``dataset._target_`` names (imported; a ConfigError unless it is a dataset class)."""
+        # Imported here so that composing a config (and --help) does not import torch.
+        from hydra.utils import get_class
+
+        from undemon.data.base import StereoDataset
+
+        key = f"{prefix}.dataset._target_"
+        target = self.dataset.get("_target_") if isinstance(self.dataset, Mapping) else None
+        if not isinstance(target, str) or not target:
+            raise ConfigError(key, "name the dataset class, e.g. undemon.data.datasets.KittiRawDataset")
+        try:
+            cls = get_class(target)
+        except (ImportError, ValueError) as err:
+            raise ConfigError(key, f"cannot import {target} ({str(err).splitlines()[0]})") from None
+        if not issubclass(cls, StereoDataset):
+            raise ConfigError(key, f"{target} is not a subclass of undemon.data.base.StereoDataset")
+        return cls
+
+    def dataset_options(self) -> dict[str, Any]:
+        """The dataset's own constructor arguments: the ``dataset`` node without ``_target_``."""
+        return {k: v for k, v in self.dataset.items() if k != "_target_"}
+
+    def test_frames(self) -> int:
+        """The test loader's snippet length (``test_num_frames``, else see its docstring)."""
+        if self.test_num_frames is not None:
+            return self.test_num_frames
+        return self.num_frames if "poses" in self.dataset_class().ground_truth_kinds else 1
+
     def validate(self, prefix: str = "data") -> None:
         """Raise :class:`ConfigError` naming the first key whose value cannot work."""
-        # Imported here so that composing a config (and --help) does not import torch.
-        from undemon.kitti.files import IMAGE_EXTS
-        from undemon.kitti.lidar import GT_SOURCES
-
-        self.mode = _deprecated_value(f"{prefix}.mode", self.mode, {"stereo2015": "kitti_stereo"})
-        self.gt_source = _deprecated_value(f"{prefix}.gt_source", self.gt_source, {"velodyne": "lidar_x"})
-        if self.mode not in DATA_MODES:
-            raise ConfigError(f"{prefix}.mode", f"expected one of {DATA_MODES}, got {self.mode!r}")
+        cls = self.dataset_class(prefix)
+        cls.check_options(self.dataset_options(), f"{prefix}.dataset")
         for key in ("height", "width"):
             check_network_size(f"{prefix}.{key}", getattr(self, key))
-        # Odometry snippets may be longer (SfMLearner's 5-frame pose evaluation); depth modes use <= 3.
-        allowed = "1, 2 or an odd number" if self.mode == "odometry" else "1, 2 or 3"
+        # Pose evaluation also takes longer snippets (SfMLearner's 5 frames); depth uses <= 3.
+        poses = "poses" in cls.ground_truth_kinds
+        allowed = "1, 2 or an odd number" if poses else "1, 2 or 3"
         for key in ("num_frames", "test_num_frames"):
             value = getattr(self, key)
             if value is None and key == "test_num_frames":
                 continue
             valid = isinstance(value, int) and value >= 1
-            valid = valid and (value <= 3 or (self.mode == "odometry" and value % 2 == 1))
+            valid = valid and (value <= 3 or (poses and value % 2 == 1))
             if not valid:
-                raise ConfigError(f"{prefix}.{key}", f"{allowed} expected in {self.mode} mode, got {value}")
-        if self.image_ext not in (*IMAGE_EXTS, "auto"):
-            raise ConfigError(
-                f"{prefix}.image_ext", f"expected 'png', 'jpg' or 'auto', got {self.image_ext!r}"
-            )
-        if self.gt_source not in (*GT_SOURCES, "none"):
-            raise ConfigError(
-                f"{prefix}.gt_source", f"expected one of {(*GT_SOURCES, 'none')}, got {self.gt_source!r}"
-            )
+                raise ConfigError(f"{prefix}.{key}", f"{allowed} expected for {cls.__name__}, got {value}")
         if not isinstance(self.batch_size, int) or self.batch_size < 1:
             raise ConfigError(f"{prefix}.batch_size", f"a positive integer expected, got {self.batch_size}")
-        if self.cache_mb < 0:
-            raise ConfigError(f"{prefix}.cache_mb", f"a size in MB >= 0 expected, got {self.cache_mb}")
         if not isinstance(self.num_workers, int) or self.num_workers < 0:
             raise ConfigError(
                 f"{prefix}.num_workers", f"a non-negative integer expected, got {self.num_workers}"
             )
         self.augment.validate(f"{prefix}.augment")
-        if self.synthetic is not None and self.mode not in SYNTHETIC_MODES:
-            raise ConfigError(f"{prefix}.synthetic", f"the synthetic world has no {self.mode!r} data")
+        if self.synthetic is not None and cls.synthetic_tree is None:
+            raise ConfigError(f"{prefix}.synthetic", f"the synthetic world has no {cls.__name__} data")
         if self.synthetic is None and not Path(self.root).is_dir():
-            hint = (
-                "data.root=DIR: a folder with left/, right/ and calib.yaml (undemon.data.stereo_folder)"
-                if self.mode == "stereo_folder"
-                else "set data.synthetic to generate a world there"
-            )
+            hint = f"expected {cls.root_layout}"
+            if cls.synthetic_tree is not None:
+                hint += ", or set data.synthetic to generate a synthetic world there"
             raise ConfigError(f"{prefix}.root", f"{self.root} does not exist ({hint})")
 
 
@@ -401,14 +392,6 @@ class PathsConfig:
 
 
 # ---------------------------------------------------------------------------------------------- eval
-#: Evaluation protocols (the ``eval`` config group) and the data mode each one reads.
-PROTOCOLS: tuple[str, ...] = ("eigen", "kitti_stereo", "odometry", "stereo_folder")
-PROTOCOL_MODES: dict[str, str] = {
-    "eigen": "raw",
-    "kitti_stereo": "kitti_stereo",
-    "odometry": "odometry",
-    "stereo_folder": "stereo_folder",
-}
 DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
 #: DispNet inference backends (:func:`undemon.inference.prepare_dispnet`; ``auto`` picks one per device).
 INFERENCE_BACKENDS: tuple[str, ...] = ("auto", "eager", "jit", "compile", "onnxruntime")
@@ -418,46 +401,96 @@ INFERENCE_PRECISIONS: tuple[str, ...] = ("32-true", "bf16-mixed")
 MD1_STEREO_BASELINE = 0.54
 
 
+def _check_depth_range(min_depth: float, max_depth: float, prefix: str) -> None:
+    if not 0 < min_depth < max_depth:
+        raise ConfigError(
+            f"{prefix}.max_depth", f"need 0 < min_depth < max_depth, got {min_depth}, {max_depth}"
+        )
+
+
 @dataclass
-class EvalConfig(MetricsConfig):
-    """Protocol settings of ``eval.py`` (the ``eval`` config group); defaults = the paper's MD1 protocol.
+class DispNetProtocolConfig:
+    """The switch of every protocol that scores DispNet's disparity."""
 
-    The depth keys (``crop``, ``min_depth``, ``max_depth``, ``median_scaling``, ``post_process``) are
-    :class:`MetricsConfig`'s, the protocol validation uses during training.
+    #: monodepth's flip post-processing: the mean of the disparity and its flipped image's, blended.
+    post_process: bool = False
 
-    Attributes:
-        protocol: ``eigen`` | ``kitti_stereo`` | ``odometry`` | ``stereo_folder`` (:data:`PROTOCOLS`;
-            ``stereo_folder``: EPE, bad-1/2/3 px and D1 against the folder's ``disp/``).
-        gt_source: Eigen-split GT, ``lidar_x`` (the protocol: LiDAR-x depth) | ``camera_z`` | ``dense``.
-        gt: deprecated spelling of ``gt_source``.
-        save_predictions: write ``disparities.npy`` (and ``disparities_pp.npy``).
-        snippet_length: odometry snippet length (3 as the paper's Table 3, 5 as SfMLearner/monodepth2).
-        stereo_baseline: KITTI-2015 baseline in metres (MD1: 0.54); ``None`` = each image's calibration.
-        batch_size, num_workers: model-pass loader.
-        device: ``auto`` (CUDA when available) | ``cpu`` | ``cuda``.
-        backend, precision: how the DispNet runs (:func:`undemon.inference.prepare_dispnet`; ``auto`` =
-            the fastest measured backend of the device, float32).
-        gt_cache_dir: where the Eigen GT is cached per split (``None``: computed, not cached).
-        method: label of our row in the markdown table.
-        sequence_metrics, segment_lengths, segment_step: odometry's whole-sequence metrics
-            (:func:`undemon.eval.pose.sequence_metrics`).
-    """
+    def validate(self, prefix: str = "eval") -> None:
+        """Raise :class:`ConfigError` naming the first setting that cannot work."""
+
+
+@dataclass
+class DepthProtocolConfig(DispNetProtocolConfig):
+    """How depth is scored against ground truth (:class:`~undemon.eval.metrics.DepthMetrics`): the keys
+    training validation and test read (``eval`` of ``train.py``) and ``eval.py``'s ``eval=eigen``, so
+    ``eval.max_depth=50`` means one thing in both. Defaults: monodepth's protocol (Garg crop, 1e-3 to 80 m,
+    no median scaling)."""
+
+    crop: str = "garg"  # garg | eigen | none
+    min_depth: float = 1e-3
+    max_depth: float = 80.0
+    #: Scale each prediction by median(gt) / median(pred) (monocular models); off: the calibration's.
+    median_scaling: bool = False
+
+    def validate(self, prefix: str = "eval") -> None:
+        from undemon.eval.metrics import CROPS  # here: composing a config does not import torch
+
+        if self.crop not in CROPS:
+            raise ConfigError(f"{prefix}.crop", f"expected one of {CROPS}, got {self.crop!r}")
+        _check_depth_range(self.min_depth, self.max_depth, prefix)
+
+
+@dataclass
+class EigenConfig(DepthProtocolConfig):
+    """``eval=eigen`` (paper Table 1): KITTI raw Eigen-split depth against LiDAR ground truth."""
 
     protocol: str = "eigen"
+    #: ``lidar_x`` (the protocol: LiDAR-x depth) | ``camera_z`` (the same scan, camera depth) | ``dense``.
     gt_source: str = "lidar_x"
-    gt: str | None = None
-    save_predictions: bool = False
-    snippet_length: int = 3
+
+    def validate(self, prefix: str = "eval") -> None:
+        from undemon.kitti.lidar import GT_SOURCES
+
+        super().validate(prefix)
+        if self.gt_source not in GT_SOURCES:
+            raise ConfigError(f"{prefix}.gt_source", f"expected one of {GT_SOURCES}, got {self.gt_source!r}")
+
+
+@dataclass
+class KittiStereoConfig(DispNetProtocolConfig):
+    """``eval=kitti_stereo`` (paper Table 2): KITTI 2015 ``disp_noc_0``, D1-all and depth errors with the
+    calibration's focal, uncropped and unscaled."""
+
+    protocol: str = "kitti_stereo"
+    min_depth: float = 1e-3
+    max_depth: float = 80.0
+    #: Baseline in metres (monodepth's fixed 0.54); ``None`` = each image's calibration.
     stereo_baseline: float | None = MD1_STEREO_BASELINE
-    batch_size: int = 8
-    num_workers: int = 0
-    device: str = "auto"
-    backend: str = "auto"
-    precision: str = "32-true"
-    gt_cache_dir: str | None = None
-    method: str = "ours"
-    #: odometry: whole-sequence ATE / RPE (Umeyama alignment, through evo) and KITTI's t_rel / r_rel of
-    #: the chained trajectory, besides the snippet errors.
+
+    def validate(self, prefix: str = "eval") -> None:
+        _check_depth_range(self.min_depth, self.max_depth, prefix)
+        if self.stereo_baseline is not None and self.stereo_baseline <= 0:
+            raise ConfigError(
+                f"{prefix}.stereo_baseline", f"positive metres or null, got {self.stereo_baseline}"
+            )
+
+
+@dataclass
+class StereoFolderConfig(DispNetProtocolConfig):
+    """``eval=stereo_folder``: a stereo folder's ``disp/`` in pixels at its native size (EPE, bad-k, D1)."""
+
+    protocol: str = "stereo_folder"
+
+
+@dataclass
+class OdometryConfig:
+    """``eval=odometry`` (paper Table 3): PoseNet's snippet ATE / RE and the chained trajectory."""
+
+    protocol: str = "odometry"
+    #: Frames per snippet: 3 as the paper's Table 3, 5 as SfMLearner / monodepth2.
+    snippet_length: int = 3
+    #: Whole-sequence ATE / RPE (Umeyama alignment, through evo) and KITTI's t_rel / r_rel of the chained
+    #: trajectory, besides the snippet errors.
     sequence_metrics: bool = True
     #: KITTI odometry segment lengths in metres (the devkit: 100, 200, ..., 800) and the step between
     #: segment start frames (the devkit: 10).
@@ -465,39 +498,8 @@ class EvalConfig(MetricsConfig):
     segment_step: int = 10
 
     def validate(self, prefix: str = "eval") -> None:
-        """Raise :class:`ConfigError` naming the first setting that cannot work."""
-        from undemon.eval.metrics import CROPS
-        from undemon.kitti.lidar import GT_SOURCES
-
-        if self.gt is not None:
-            warnings.warn(
-                f"config key '{prefix}.gt' is deprecated, use '{prefix}.gt_source'",
-                DeprecationWarning,
-                stacklevel=2,
-            )
-            self.gt_source, self.gt = self.gt, None
-        choices = {
-            "protocol": PROTOCOLS,
-            "crop": CROPS,
-            "gt_source": GT_SOURCES,
-            "device": DEVICES,
-            "backend": INFERENCE_BACKENDS,
-            "precision": INFERENCE_PRECISIONS,
-        }
-        for key, allowed in choices.items():
-            if getattr(self, key) not in allowed:
-                raise ConfigError(f"{prefix}.{key}", f"expected one of {allowed}, got {getattr(self, key)!r}")
-        if not 0 < self.min_depth < self.max_depth:
-            raise ConfigError(f"{prefix}.max_depth", f"need 0 < min_depth < max_depth, got {self.max_depth}")
         if self.snippet_length < 2:
             raise ConfigError(f"{prefix}.snippet_length", f"at least 2 frames, got {self.snippet_length}")
-        if self.stereo_baseline is not None and self.stereo_baseline <= 0:
-            raise ConfigError(
-                f"{prefix}.stereo_baseline", f"positive metres or null, got {self.stereo_baseline}"
-            )
-        for key in ("batch_size", "num_workers"):
-            if getattr(self, key) < (1 if key == "batch_size" else 0):
-                raise ConfigError(f"{prefix}.{key}", f"got {getattr(self, key)}")
         if not self.segment_lengths or any(length <= 0 for length in self.segment_lengths):
             raise ConfigError(
                 f"{prefix}.segment_lengths",
@@ -507,9 +509,71 @@ class EvalConfig(MetricsConfig):
             raise ConfigError(f"{prefix}.segment_step", f"at least 1 frame, got {self.segment_step}")
 
 
+#: A protocol's settings: one schema per protocol, holding its own switches only.
+ProtocolConfig = EigenConfig | KittiStereoConfig | OdometryConfig | StereoFolderConfig
+#: The ``eval`` group's protocols by name (``conf/eval/<name>.yaml`` composes the schema).
+PROTOCOLS: dict[str, type[ProtocolConfig]] = {
+    cls.protocol: cls for cls in (EigenConfig, KittiStereoConfig, OdometryConfig, StereoFolderConfig)
+}
+
+
+def protocol_config(node: DictConfig | Mapping[str, Any] | Any, prefix: str = "eval") -> ProtocolConfig:
+    """The protocol schema instance of an ``eval`` node (its ``protocol`` names the schema), validated.
+
+    Raises:
+        ConfigError: an unknown protocol, a key the protocol does not have, a value that cannot work.
+    """
+    settings: ProtocolConfig
+    if isinstance(node, EigenConfig | KittiStereoConfig | OdometryConfig | StereoFolderConfig):
+        settings = node
+    else:
+        name = node.get("protocol") if isinstance(node, Mapping | DictConfig) else None
+        if name not in PROTOCOLS:
+            raise ConfigError(f"{prefix}.protocol", f"expected one of {tuple(PROTOCOLS)}, got {name!r}")
+        settings = to_dataclass(node, PROTOCOLS[name], prefix)
+    if PROTOCOLS.get(settings.protocol) is not type(settings):
+        raise ConfigError(
+            f"{prefix}.protocol", f"is {type(settings).__name__}'s name; pick another protocol by eval=<name>"
+        )
+    settings.validate(prefix)
+    return settings
+
+
 @dataclass
-class EvalRunConfig:
-    """The primary config of ``eval.py`` (``conf/eval.yaml``)."""
+class EvalRuntimeConfig:
+    """How ``eval.py`` runs the nets and what it writes, whatever the protocol."""
+
+    batch_size: int = 8
+    num_workers: int = 2
+    #: ``auto`` (CUDA when available) | ``cpu`` | ``cuda``.
+    device: str = "auto"
+    #: How the DispNet runs (:func:`undemon.inference.prepare_dispnet`; ``auto`` = the fastest measured
+    #: backend of the device) and in which precision.
+    backend: str = "auto"
+    precision: str = "32-true"
+    #: Label of our row in the markdown table.
+    method: str = "ours"
+    #: DispNet protocols: also write ``disparities.npy`` (and ``disparities_pp.npy``).
+    save_predictions: bool = False
+    #: Where the eigen protocol caches its ground truth per split file and GT source (``None``: no cache).
+    gt_cache_dir: str | None = None
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first setting that cannot work."""
+        choices = {"device": DEVICES, "backend": INFERENCE_BACKENDS, "precision": INFERENCE_PRECISIONS}
+        for key, allowed in choices.items():
+            if getattr(self, key) not in allowed:
+                raise ConfigError(key, f"expected one of {allowed}, got {getattr(self, key)!r}")
+        if self.batch_size < 1:
+            raise ConfigError("batch_size", f"at least 1, got {self.batch_size}")
+        if self.num_workers < 0:
+            raise ConfigError("num_workers", f"at least 0, got {self.num_workers}")
+
+
+@dataclass
+class EvalRunConfig(EvalRuntimeConfig):
+    """The primary config of ``eval.py`` (``conf/eval.yaml``): the checkpoint, the data, the protocol
+    (``eval``, one of :data:`PROTOCOLS`) and, inherited, how it runs."""
 
     task_name: str = "eval"
     #: A checkpoint written by ``train.py``.
@@ -521,8 +585,10 @@ class EvalRunConfig:
     #: Changes to the checkpoint's data config when ``data`` is ``null`` (eval.py turns ``data.KEY=V``
     #: into ``++data_overrides.KEY=V`` then), e.g. ``{"root": "/elsewhere"}``.
     data_overrides: dict[str, Any] = field(default_factory=dict)
-    eval: EvalConfig = field(default_factory=EvalConfig)
+    #: The protocol's own switches; its schema comes with ``conf/eval/<protocol>.yaml``.
+    eval: Any = MISSING
     paths: PathsConfig = MISSING
+    gt_cache_dir: str | None = "${paths.data_dir}/gt_cache"
 
 
 # ------------------------------------------------------------------------------------------- predict
@@ -589,7 +655,7 @@ class TrainConfig:
     print_config: bool = True
     #: The metric ``train.py`` returns (the objective of a Hydra sweeper such as Optuna): ``val/<name>``
     #: (the last validation) or ``test/<name>``.
-    optimized_metric: str = "${undemon_val_monitor:${data.mode}}"
+    optimized_metric: str = "${undemon_val_monitor:${data.dataset._target_}}"
     #: Test after training and write metrics.json.
     test: bool = True
     #: Weights to test: ``best`` (the checkpoint callback's best, falling back to the current weights)
@@ -601,6 +667,8 @@ class TrainConfig:
     num_threads: int | None = None
     model: ModelConfig = MISSING
     data: DataConfig = MISSING
+    #: How validation and test score depth: the same keys as ``eval.py``'s ``eval=eigen``.
+    eval: DepthProtocolConfig = field(default_factory=DepthProtocolConfig)
     trainer: TrainerConfig = MISSING
     #: Loggers by name, each an instantiable ``_target_`` node (``conf/logger/``) or ``null`` (off).
     logger: dict[str, Any] = field(default_factory=dict)
@@ -649,22 +717,27 @@ def num_workers(limit: int = 16) -> int:
     return max(1, min(limit, cores - 1))
 
 
-#: The validation metric that ranks checkpoints, by ``data.mode``: odometry data has GT poses, not depth.
-#: A stereo folder has no ground truth: its validation pairs (``data.val_split``) rank checkpoints by
-#: their reconstruction loss; without them only ``last.ckpt`` is written, at the end of training.
-VAL_MONITORS: dict[str, str] = {"odometry": "val/ate_aligned", "stereo_folder": "val/recon_bis"}
-DEFAULT_VAL_MONITOR = "val/abs_rel"
+#: The validation metric that ranks checkpoints, by the ground truth the dataset has (in this order):
+#: depth errors, else snippet pose errors. A dataset with neither (a stereo folder) ranks checkpoints by
+#: its validation pairs' reconstruction loss; without a validation split only ``last.ckpt`` is written.
+VAL_MONITORS: dict[str, str] = {"depth": "val/abs_rel", "poses": "val/ate_aligned"}
+RECONSTRUCTION_MONITOR = "val/recon_bis"
 
 
-def val_monitor(mode: str) -> str:
-    """``callbacks.model_checkpoint.monitor`` for a data mode (``${undemon_val_monitor:${data.mode}}``)."""
-    return VAL_MONITORS.get(mode, DEFAULT_VAL_MONITOR)
+def val_monitor(dataset_target: str) -> str:
+    """``callbacks.model_checkpoint.monitor`` for the dataset class a data config names
+    (``${undemon_val_monitor:${data.dataset._target_}}``): see :data:`VAL_MONITORS`."""
+    from hydra.utils import get_class  # here: composing a config does not import the dataset
+
+    kinds = cast("type[StereoDataset]", get_class(dataset_target)).ground_truth_kinds
+    return next((m for kind, m in VAL_MONITORS.items() if kind in kinds), RECONSTRUCTION_MONITOR)
 
 
-def checkpoint_filename(mode: str) -> str:
+def checkpoint_filename(dataset_target: str) -> str:
     """Checkpoint file name template naming the monitored metric, e.g. ``step_0000400-abs_rel_0.1666``
-    (``${undemon_checkpoint_filename:${data.mode}}``; the key is spelled out because it has a "/")."""
-    key = val_monitor(mode)
+    (``${undemon_checkpoint_filename:${data.dataset._target_}}``; the key is spelled out because it has
+    a "/")."""
+    key = val_monitor(dataset_target)
     return f"step_{{step:07d}}-{key.split('/')[-1]}_{{{key}:.4f}}"
 
 
@@ -717,6 +790,9 @@ def register_configs() -> None:
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="eval_schema", node=EvalRunConfig)
     cs.store(name="predict_schema", node=PredictConfig)
+    for name, schema in PROTOCOLS.items():
+        # Outside the eval group, so that the schemas are not among its options (eval.py --help).
+        cs.store(group="schema/eval", name=name, node=schema)
     if not OmegaConf.has_resolver("undemon_run_dir"):
         OmegaConf.register_new_resolver("undemon_run_dir", _run_dir)
     if not OmegaConf.has_resolver("undemon_cpu_precision"):
@@ -835,8 +911,28 @@ def validate_model_config(
             raise ConfigError(f"{prefix}.optim.lr_mult.{net}", f"must be >= 0, got {mult}")
 
 
+def _check_experiment_choice() -> None:
+    """An ``experiment=NAME`` of the command line names an existing recipe. The data's recipe is optional
+    in ``conf/train.yaml`` (``optional experiment: ${data}``), so Hydra skips a misspelt one silently."""
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+
+    if not HydraConfig.initialized() or not GlobalHydra.instance().is_initialized():
+        return
+    named = [
+        o.split("=", 1)[1] for o in HydraConfig.get().overrides.task if o.split("=", 1)[0] == "experiment"
+    ]
+    options = GlobalHydra.instance().config_loader().get_group_options("experiment")
+    if named and named[-1] not in ("null", "None", *options):
+        raise ConfigError(
+            "experiment",
+            f"no conf/experiment/{named[-1]}.yaml in the search path (options: {', '.join(options)})",
+        )
+
+
 def validate_train_config(cfg: DictConfig) -> None:
     """Start-up checks of a composed ``train`` config; raise :class:`ConfigError` naming the key."""
+    _check_experiment_choice()
     model = to_dataclass(cfg.model, ModelConfig)
     data = cfg.data
     validate_model_config(model, int(data.height), int(data.width), int(data.num_frames))

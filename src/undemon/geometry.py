@@ -29,7 +29,7 @@ __all__ = [
     "mat_to_pose_vec",
     "pose_vec_to_mat",
     "pyramid_intrinsics",
-    "scale_intrinsics",
+    "scale_intrinsics_corner_origin",
     "warp_horizontal",
 ]
 
@@ -181,7 +181,7 @@ def mat_to_pose_vec(mat: Tensor) -> Tensor:
     return torch.cat((mat[..., :3, 3], rot), dim=-1)
 
 
-def scale_intrinsics(K: Tensor, sx: Tensor | float, sy: Tensor | float) -> Tensor:
+def scale_intrinsics_corner_origin(K: Tensor, sx: Tensor | float, sy: Tensor | float) -> Tensor:
     """Intrinsics of an image resized by ``sx`` horizontally and ``sy`` vertically.
 
     Uses the plain product ``K' = diag(sx, sy, 1)·K`` (``fx·sx, cx·sx, fy·sy, cy·sy``), the convention of
@@ -204,7 +204,7 @@ def scale_intrinsics(K: Tensor, sx: Tensor | float, sy: Tensor | float) -> Tenso
 
 
 def pyramid_intrinsics(K: Tensor, num_scales: int) -> list[Tensor]:
-    """``[K, K/2, K/4, ...]``: `scale_intrinsics` by ``1/2^s`` for ``s = 0 … num_scales-1``.
+    """``[K, K/2, K/4, ...]``: `scale_intrinsics_corner_origin` by ``1/2^s`` for ``s = 0 … num_scales-1``.
 
     Args:
         K: ``B,3,3`` intrinsics at full (scale 0) resolution.
@@ -212,7 +212,7 @@ def pyramid_intrinsics(K: Tensor, num_scales: int) -> list[Tensor]:
     Returns:
         ``num_scales`` tensors ``B,3,3``, finest first, matching `image_pyramid`.
     """
-    return [scale_intrinsics(K, 0.5**s, 0.5**s) for s in range(num_scales)]
+    return [scale_intrinsics_corner_origin(K, 0.5**s, 0.5**s) for s in range(num_scales)]
 
 
 def image_pyramid(img: Tensor, num_scales: int = 4) -> list[Tensor]:

@@ -2,7 +2,7 @@
 the inference backend, and disparity -> metric depth. One implementation for validation during training,
 ``eval.py`` and ``predict.py``, so the three give the same numbers for the same checkpoint.
 
-Backends (:func:`prepare_dispnet`; ``eval.backend`` / ``predict.py backend=``) run the same weights with
+Backends (:func:`prepare_dispnet`; ``backend=`` of ``eval.py`` and ``predict.py``) run the same weights with
 less overhead; every one is checked against the plain network when it is built and refused if its
 finest disparity on the batch it is built on differs by more than :data:`INFERENCE_TOLERANCE`:
 
@@ -227,7 +227,6 @@ def prepare_dispnet(
     backend: str = "auto",
     precision: str = "32-true",
     size: tuple[int, int] | None = None,
-    prefix: str = "",
 ) -> PreparedDispNet:
     """``dispnet`` on ``device`` behind an inference backend (module docstring), in eval mode.
 
@@ -239,23 +238,22 @@ def prepare_dispnet(
         precision: one of :data:`INFERENCE_PRECISIONS`.
         size: ``(h, w)`` of the inputs, to build and check the backend now (batch 1, random images);
             without it the backend is built and checked on its first input.
-        prefix: prefix of the config keys named in errors (``"eval."`` for ``eval.backend``).
 
     Raises:
         ConfigError: unknown backend or precision, or a combination the device or backend cannot run.
         UndemonError: the prepared network's finest disparity differs from the plain network's by more
             than :data:`INFERENCE_TOLERANCE` (it is not used).
     """
-    name = resolve_backend(backend, device, f"{prefix}backend")
+    name = resolve_backend(backend, device)
     if precision not in INFERENCE_PRECISIONS:
         raise ConfigError(
-            f"{prefix}precision", f"expected one of {', '.join(INFERENCE_PRECISIONS)}, got {precision!r}"
+            "precision", f"expected one of {', '.join(INFERENCE_PRECISIONS)}, got {precision!r}"
         )
     bf16 = precision == "bf16-mixed"
     if bf16 and name == "onnxruntime":
-        raise ConfigError(f"{prefix}precision", "the onnxruntime backend runs in 32-true precision only")
+        raise ConfigError("precision", "the onnxruntime backend runs in 32-true precision only")
     if name == "onnxruntime" and importlib.util.find_spec("onnxruntime") is None:
-        raise ConfigError(f"{prefix}backend", "the onnxruntime backend needs: pip install onnxruntime")
+        raise ConfigError("backend", "the onnxruntime backend needs: pip install onnxruntime")
     memory_format = torch.channels_last if device.type == "cpu" else torch.contiguous_format
     dispnet = dispnet.to(device).eval()
     if device.type == "cpu":

@@ -49,6 +49,7 @@ from torch import Tensor, nn
 from undemon.config import (
     NETS,
     CameraInfo,
+    DepthProtocolConfig,
     ModelConfig,
     SpeedConfig,
     dataclass_to_dict,
@@ -129,13 +130,15 @@ class UnDEMoN(LightningModule):
     """DispNet (+ DISNet) (+ PoseNet) with the UnDEMoN 2.0 losses; see the module docstring.
 
     Args:
-        model: which nets, loss weights, optimizer and metric protocol (a :class:`ModelConfig` or the
-            equivalent plain mapping, as stored in the checkpoint's hyperparameters).
+        model: which nets, loss weights and optimizer (a :class:`ModelConfig` or the equivalent plain
+            mapping, as stored in the checkpoint's hyperparameters).
         height, width: network input size (multiples of 32; PoseNet's FC layer depends on it).
         num_frames: snippet length of the temporal data (``>= 2`` with PoseNet).
         camera: the training camera (normalised intrinsics + baseline), stored for prediction.
         data: the training data config as plain containers (stored only, for ``eval.py ckpt_path=C``
             without ``data=``; ``None`` when unknown).
+        protocol: how validation and test score depth (crop, caps, scaling, flip post-processing: the
+            ``eval`` keys that ``eval.py``'s eigen protocol reads too).
 
     Only plain containers go to ``save_hyperparameters``, so the checkpoint loads with
     ``torch.load(path, weights_only=True)`` and ``UnDEMoN.load_from_checkpoint(path)`` rebuilds the
@@ -150,6 +153,7 @@ class UnDEMoN(LightningModule):
         num_frames: int = 3,
         camera: CameraInfo | Mapping[str, Any] | None = None,
         data: Mapping[str, Any] | None = None,
+        protocol: DepthProtocolConfig | Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
         # Normalised through plain containers, so a config given as a dataclass and the same config read
@@ -157,8 +161,13 @@ class UnDEMoN(LightningModule):
         cfg: ModelConfig = to_dataclass(_plain(model if model is not None else ModelConfig()), ModelConfig)
         cam: CameraInfo = to_dataclass(_plain(camera if camera is not None else CameraInfo()), CameraInfo)
         validate_model_config(cfg, height, width, num_frames)
+        scoring: DepthProtocolConfig = to_dataclass(
+            _plain(protocol if protocol is not None else DepthProtocolConfig()), DepthProtocolConfig, "eval"
+        )
+        scoring.validate()
         self.cfg = cfg
         self.camera = cam
+        self.protocol = scoring
         self.save_hyperparameters(
             {
                 "model": dataclass_to_dict(cfg),
@@ -167,6 +176,7 @@ class UnDEMoN(LightningModule):
                 "num_frames": int(num_frames),
                 "camera": dataclass_to_dict(cam),
                 "data": None if data is None else dict(data),
+                "protocol": dataclass_to_dict(scoring),
             }
         )
         self.dispnet = DispNet(max_disp=cfg.max_disp, init_disp=cfg.init_disp)
@@ -183,15 +193,8 @@ class UnDEMoN(LightningModule):
         if speed.compile_nets:
             for net in self.nets().values():
                 net.compile(mode=speed.compile_mode)
-        m = cfg.metrics
-        metric_args = {
-            "crop": m.crop,
-            "min_depth": m.min_depth,
-            "max_depth": m.max_depth,
-            "median_scaling": m.median_scaling,
-        }
-        self.val_depth = DepthMetrics(**metric_args)
-        self.test_depth = DepthMetrics(**metric_args)
+        self.val_depth = DepthMetrics.of(scoring)
+        self.test_depth = DepthMetrics.of(scoring)
         # Odometry data carries GT poses instead of depth: snippet ATE/RE of PoseNet's windows.
         self.val_pose = PoseMetrics()
         self.test_pose = PoseMetrics()
@@ -465,7 +468,7 @@ class UnDEMoN(LightningModule):
         self.log_dict(curves, on_step=False, on_epoch=True, sync_dist=True, batch_size=left.shape[0])
 
     def _update_depth_metrics(self, batch: Mapping[str, Any], d0: Tensor, metric: DepthMetrics) -> None:
-        disp = predict_disparity(self.dispnet, batch["left"], self.cfg.metrics.post_process, disp=d0[:, 0])
+        disp = predict_disparity(self.dispnet, batch["left"], self.protocol.post_process, disp=d0[:, 0])
         preds = []
         for i, gt in enumerate(batch["gt_depth"]):
             preds.append(

@@ -59,7 +59,7 @@ from rich.progress import Progress
 
 from undemon.checkpoint import build_dispnet
 from undemon.data.datamodule import intrinsics_from_camera_info
-from undemon.data.datasets import scale_intrinsics
+from undemon.data.datasets import resize_intrinsics_pixel_centres
 from undemon.errors import ConfigError, DataError
 from undemon.geometry import backproject
 from undemon.inference import (
@@ -221,7 +221,7 @@ def intrinsics_fn(
 
         def from_calib(h: int, w: int) -> torch.Tensor:
             native = cam.image_size or (h, w)
-            return torch.from_numpy(scale_intrinsics(cam.K, native, (h, w)).astype(np.float64))
+            return torch.from_numpy(resize_intrinsics_pixel_centres(cam.K, native, (h, w)).astype(np.float64))
 
         return from_calib
     return lambda h, w: intrinsics_from_camera_info(camera, h, w).double()

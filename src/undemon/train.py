@@ -42,10 +42,18 @@ from omegaconf import DictConfig, OmegaConf
 
 from undemon.callbacks import StepProgress
 from undemon.checkpoint import load_checkpoint, load_net_weights
-from undemon.config import DataConfig, ModelConfig, dataclass_to_dict, to_dataclass, validate_train_config
-from undemon.data.datamodule import KittiDataModule
+from undemon.config import (
+    DataConfig,
+    DepthProtocolConfig,
+    ModelConfig,
+    dataclass_to_dict,
+    to_dataclass,
+    validate_train_config,
+)
+from undemon.data.datamodule import StereoDataModule
 from undemon.errors import ConfigError
 from undemon.eval.baseline import train_set_mean_baseline
+from undemon.eval.metrics import describe_depth_protocol
 from undemon.io import atomic_write_json, atomic_write_text
 from undemon.model import UnDEMoN
 from undemon.report import DEPTH_METRIC_NAMES, POSE_METRIC_NAMES, MachineUsage, config_tree, rich_table
@@ -300,12 +308,12 @@ def _trainer_kwargs(cfg: DictConfig) -> dict[str, Any]:
     return kwargs
 
 
-def build(cfg: DictConfig) -> tuple[KittiDataModule, UnDEMoN, Trainer]:
+def build(cfg: DictConfig) -> tuple[StereoDataModule, UnDEMoN, Trainer]:
     """Datamodule (data prepared), model and trainer of a composed config (no fitting)."""
     data_cfg = to_dataclass(cfg.data, DataConfig)
     # Read before the (possibly long) data preparation: a bad checkpoint fails at once.
     init_state = load_checkpoint(cfg.init_from)[0] if cfg.get("init_from") else None
-    datamodule = KittiDataModule(data_cfg)
+    datamodule = StereoDataModule(data_cfg)
     if _is_local_zero():
         datamodule.prepare_data()
     camera = datamodule.camera_info()
@@ -316,6 +324,7 @@ def build(cfg: DictConfig) -> tuple[KittiDataModule, UnDEMoN, Trainer]:
         num_frames=data_cfg.num_frames,
         camera={k: camera[k] for k in ("fx", "fy", "cx", "cy", "baseline")},
         data=_stored_data_config(data_cfg),
+        protocol=to_dataclass(cfg.eval, DepthProtocolConfig, "eval"),
     )
     if init_state is not None:
         _init_weights(model, init_state, cfg.init_from)
@@ -357,7 +366,7 @@ POSE_LOG_NAMES: tuple[str, ...] = tuple(n + s for n in POSE_METRIC_NAMES for s i
 
 
 def _stage_metrics(callback_metrics: Mapping[str, Any], stage: str) -> dict[str, float]:
-    """The stage's logged depth metrics (raw, kitti_stereo data) or pose metrics (odometry data)."""
+    """The stage's logged depth metrics (data with depth ground truth) or pose metrics (with poses)."""
     out = {}
     for name in (*DEPTH_METRIC_NAMES, *POSE_LOG_NAMES):
         value = callback_metrics.get(f"{stage}/{name}")
@@ -366,7 +375,7 @@ def _stage_metrics(callback_metrics: Mapping[str, Any], stage: str) -> dict[str,
     return out
 
 
-def _report(result: Mapping[str, Any], tb_dir: str | None) -> None:
+def _report(result: Mapping[str, Any], tb_dir: str | None, protocol: str) -> None:
     from rich.console import Console
 
     # Not a terminal (a log file, CI): rich would fall back to 80 columns and wrap the row labels.
@@ -378,7 +387,7 @@ def _report(result: Mapping[str, Any], tb_dir: str | None) -> None:
         rows["train set mean"] = result["baseline"]
     test, base = result.get("test") or {}, result.get("baseline") or {}
     if rows and any(name in test for name in DEPTH_METRIC_NAMES):
-        console.print(rich_table("Depth evaluation (test split)", rows, DEPTH_METRIC_NAMES))
+        console.print(rich_table(f"Depth evaluation (test split; {protocol})", rows, DEPTH_METRIC_NAMES))
     if "ate_aligned" in test:
         console.print(
             f"snippet pose error: ATE {test['ate_aligned']:.4f} (scale-aligned), "
@@ -477,7 +486,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         "tags": list(cfg.tags),
         "init_from": cfg.get("init_from"),
         # How val/test were measured (the baseline row uses the same crop, caps and ground truth).
-        "protocol": {**dataclass_to_dict(model.cfg.metrics), "gt_source": datamodule.config.gt_source},
+        "protocol": dataclass_to_dict(model.protocol),
         "steps": _trained_steps(trainer, last),
         "seconds": None,
         "data_seconds": round(data_seconds, 2),
@@ -493,31 +502,40 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         "tensorboard_dir": tb_dir,
         "resumed_from": resume_ckpt,
     }
-    mode = datamodule.config.mode
+    dataset_class = datamodule.config.dataset_class()
     if cfg.test and datamodule.split_path("test") is None:
-        # A stereo folder has no test split unless data.test_split names one: nothing to test on.
-        result["not_tested"] = f"{mode} data without data.test_split has no test split"
-        log.info("not tested: %s (eval.py eval=stereo_folder scores a folder's disp/)", result["not_tested"])
+        # Data without a test list (a stereo folder unless data.test_split names one): nothing to test on.
+        result["not_tested"] = f"{dataset_class.__name__} data without data.test_split has no test split"
+        log.info("not tested: %s (eval.py scores data of its own protocols)", result["not_tested"])
     elif cfg.test:
         ckpt_path = best if cfg.test_ckpt == "best" and best else None
         result["tested_ckpt"] = ckpt_path or _final_weights(trainer, last, result["steps"])
         trainer.test(model, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
         result["test"] = _stage_metrics(trainer.callback_metrics, "test")
-        # The train-set-mean row is a depth baseline: odometry data and stereo folders have no depth.
-        if cfg.baseline and trainer.is_global_zero and mode not in ("odometry", "stereo_folder"):
+        # The train-set-mean row is a depth baseline: only data with depth ground truth has one.
+        if cfg.baseline and trainer.is_global_zero and "depth" in dataset_class.ground_truth_kinds:
             datamodule.setup("fit")
             datamodule.setup("test")
             result["baseline"] = train_set_mean_baseline(
-                datamodule.datasets["train"], datamodule.datasets["test"], model.cfg.metrics
+                datamodule.datasets["train"], datamodule.datasets["test"], model.protocol
             )
+    result["protocol"]["gt_source"] = _ground_truth_source(datamodule)
     result["seconds"] = round(time.perf_counter() - start, 2)
     result["machine"] = usage_start.since()
     _log_final_metrics(trainer, cfg, result)
     if trainer.is_global_zero:
         if cfg.test:
             atomic_write_json(out_dir / METRICS_FILE, result)
-        _report(result, tb_dir)
+        _report(result, tb_dir, describe_depth_protocol(model.protocol, result["protocol"]["gt_source"]))
     return result
+
+
+def _ground_truth_source(datamodule: StereoDataModule) -> str:
+    """Where the scored ground truth came from: the test set's, else the validation set's."""
+    for name in ("test", "val"):
+        if name in datamodule.datasets:
+            return datamodule.datasets[name].ground_truth_source
+    return "none"
 
 
 def objective(result: Mapping[str, Any], name: str) -> float | None:

@@ -1,21 +1,21 @@
-"""``KittiDataModule``: KITTI raw (Eigen), KITTI 2015, odometry or a stereo folder, chosen by config.
+"""``StereoDataModule``: the datasets, loaders and on-device augmentation of whatever dataset the data
+config names (``data.dataset._target_``, the contract of :mod:`undemon.data.base`).
 
 Roots and splits
 ----------------
-* Without ``synthetic``, ``root`` is the dataset root of the mode: the KITTI raw root (holding
-  ``<date>/``), the KITTI 2015 root (holding ``training/``), the odometry root (holding ``sequences/``
-  and ``poses/``) or the stereo folder (see :mod:`undemon.data.stereo_folder`).
+* Without ``synthetic``, ``root`` is the dataset's root (what its class's ``root_layout`` says: e.g. the
+  KITTI raw root holding ``<date>/``, a stereo folder with ``left/``, ``right/`` and ``calib.yaml``).
 * With ``synthetic: {preset, seed}``, ``root`` is the synthetic world's root; :meth:`prepare_data`
-  generates it when missing (the generator caches a complete world) and the mode reads
-  ``root/raw``, ``root/kitti_stereo`` or ``root/odometry``.
+  generates it when missing (the generator caches a complete world) and the dataset reads its
+  sub-folder (``synthetic_tree``: ``root/raw``, ``root/kitti_stereo`` or ``root/odometry``).
 * Split paths: absolute, ``pkg://<name>`` for a list shipped in ``undemon/kitti/split_lists`` (e.g.
-  ``pkg://eigen/test_files.txt``), or relative to the mode's dataset root. ``None`` takes the mode's
-  default (:func:`default_splits`).
+  ``pkg://eigen/test_files.txt``), or relative to the dataset's root. ``None``: the synthetic world's
+  list (the class's ``synthetic_splits``) with ``synthetic``, else no such split.
 
 Batches
 -------
-Loaders yield the sample dict of :class:`undemon.data.datasets.KittiDataset` collated by
-:func:`undemon.data.datasets.collate`; :meth:`KittiDataModule.on_after_batch_transfer` then runs the
+Loaders yield the sample dict of the data contract collated by :func:`undemon.data.datasets.collate`;
+:meth:`StereoDataModule.on_after_batch_transfer` then runs the
 :class:`~undemon.data.augment.Augmenter` on the device, for training batches only. ``batch_size`` is per
 device: under DDP every process loads ``batch_size`` samples (Lightning shards the data with a
 ``DistributedSampler``), so the effective batch is ``batch_size · devices · nodes``. Val/test images are
@@ -30,14 +30,14 @@ seeds every worker's ``random``/``numpy``/``torch``.
 Resume: the train loader is a :class:`~undemon.resilience.ResumableDataLoader` over a
 :class:`~undemon.resilience.ResumableSampler` (epoch ``e`` is shuffled with ``torch.initial_seed() + e``
 and sharded by rank, so Lightning keeps it under DDP), whose position inside the epoch Lightning saves
-in the checkpoint; the augmentation generator is exposed through :meth:`KittiDataModule.rng_generators`
+in the checkpoint; the augmentation generator is exposed through :meth:`StereoDataModule.rng_generators`
 for :class:`~undemon.resilience.RNGStateCallback`. A resumed run therefore sees the remaining batches of
 the interrupted epoch, augmented as they would have been.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -48,33 +48,27 @@ from torch.utils.data import DataLoader
 
 from undemon.config import DataConfig, to_dataclass
 from undemon.data.augment import Augmenter
-from undemon.data.datasets import (
-    KittiDataset,
-    KittiOdometryDataset,
-    KittiRawDataset,
-    KittiStereo2015Dataset,
-    collate,
-)
-from undemon.data.stereo_folder import StereoFolderDataset
-from undemon.data.synthetic import SUBTREES, generate
+from undemon.data.base import SCORED_GROUND_TRUTH, StereoDataset
+from undemon.data.datasets import collate
+from undemon.data.synthetic import generate
 from undemon.errors import ConfigError
-from undemon.kitti.splits import PKG_PREFIX, resolve_split_path
+from undemon.kitti.splits import resolve_split_path
 from undemon.resilience import ResumableDataLoader, ResumableSampler
-
-#: What :meth:`KittiDataModule.build_dataset` returns: every one has ``__len__`` and ``camera(index)``.
-SplitDataset = KittiDataset | StereoFolderDataset
 
 
 def dataset_root(cfg: DataConfig) -> Path:
-    """The folder the mode's dataset reads: ``root``, or its sub-folder of the synthetic world."""
+    """The folder the dataset reads: ``root``, or its sub-folder of the synthetic world."""
     root = Path(cfg.root)
-    return root / SUBTREES[cfg.mode] if cfg.synthetic is not None else root
+    tree = cfg.dataset_class().synthetic_tree
+    return root / tree if cfg.synthetic is not None and tree is not None else root
 
 
 def split_path(cfg: DataConfig, stage: str) -> Path | None:
     """The split file of ``stage`` (``train``/``val``/``test``) for a data config, or ``None`` when the
     stage has none (resolved from the config alone: nothing is read or generated)."""
-    value = getattr(cfg, f"{stage}_split") or default_splits(cfg.mode, cfg.synthetic is not None)[stage]
+    value = getattr(cfg, f"{stage}_split")
+    if value is None and cfg.synthetic is not None:
+        value = cfg.dataset_class().synthetic_splits.get(stage)
     return None if value is None else resolve_split_path(value, dataset_root(cfg))
 
 
@@ -85,39 +79,8 @@ def prepare_synthetic_world(cfg: DataConfig) -> None:
         generate(Path(cfg.root), preset=cfg.synthetic.preset, seed=cfg.synthetic.seed)
 
 
-def default_splits(mode: str, synthetic: bool) -> dict[str, str | None]:
-    """Default ``train``/``val``/``test`` split lists of a mode.
-
-    Synthetic world: raw ``splits/{train,val,test}_files.txt`` (in ``root/raw``), KITTI 2015
-    ``test_files.txt`` for val and test, odometry ``{train,val}_files.txt`` and ``test_files_09.txt``
-    (the ``tiny`` preset has no odometry train/val lists). Real KITTI: Eigen (``eigen_full`` train/val,
-    ``eigen`` test), ``kitti_stereo/test_files.txt``, odometry sequence 09 for val/test. Stereo
-    folder: every frame for training, no val/test. A mode without a default train split needs
-    ``train_split`` set to train.
-    """
-    if mode == "stereo_folder":
-        return {"train": None, "val": None, "test": None}
-    if synthetic:
-        if mode == "raw":
-            return {s: f"splits/{s}_files.txt" for s in ("train", "val", "test")}
-        if mode == "kitti_stereo":
-            return {"train": None, "val": "test_files.txt", "test": "test_files.txt"}
-        return {"train": "train_files.txt", "val": "val_files.txt", "test": "test_files_09.txt"}
-    if mode == "raw":
-        return {
-            "train": f"{PKG_PREFIX}eigen_full/train_files.txt",
-            "val": f"{PKG_PREFIX}eigen_full/val_files.txt",
-            "test": f"{PKG_PREFIX}eigen/test_files.txt",
-        }
-    if mode == "kitti_stereo":
-        test = f"{PKG_PREFIX}kitti_stereo/test_files.txt"
-        return {"train": None, "val": test, "test": test}
-    test = f"{PKG_PREFIX}odometry/test_files_09.txt"
-    return {"train": None, "val": test, "test": test}
-
-
-class KittiDataModule(pl.LightningDataModule):
-    """Datasets, loaders and on-device augmentation for every data mode (see the module docstring).
+class StereoDataModule(pl.LightningDataModule):
+    """Datasets, loaders and on-device augmentation of the configured dataset (see the module docstring).
 
     Args:
         config: a :class:`~undemon.config.DataConfig` or the equivalent mapping; validated here.
@@ -128,7 +91,7 @@ class KittiDataModule(pl.LightningDataModule):
         self.config: DataConfig = to_dataclass(config, DataConfig, "data")
         self.config.validate()
         self.augmenter = Augmenter(self.config.augment)
-        self.datasets: dict[str, SplitDataset] = {}
+        self.datasets: dict[str, StereoDataset] = {}
         self._aug_generator: torch.Generator | None = None
 
     # ---- data preparation --------------------------------------------------------------------------
@@ -139,44 +102,32 @@ class KittiDataModule(pl.LightningDataModule):
 
     @property
     def dataset_root(self) -> Path:
-        """The folder the mode's dataset reads (:func:`dataset_root`)."""
+        """The folder the dataset reads (:func:`dataset_root`)."""
         return dataset_root(self.config)
 
     def split_path(self, stage: str) -> Path | None:
         """The resolved split file of ``stage`` (``train``/``val``/``test``), or ``None`` when it has none."""
         return split_path(self.config, stage)
 
-    def build_dataset(self, stage: str) -> SplitDataset | None:
-        """The dataset of ``stage`` (``train``/``val``/``test``), or ``None`` when the stage has no split."""
+    def build_dataset(self, stage: str) -> StereoDataset | None:
+        """The dataset of ``stage`` (``train``/``val``/``test``), or ``None`` when the stage has no split
+        (a training set without one is every sample of a dataset that needs no list)."""
         cfg = self.config
+        cls = cfg.dataset_class()
+        # The contract's constructor (undemon.data.base); the base class itself declares none.
+        build: Callable[..., StereoDataset] = cls
         split = self.split_path(stage)
-        if stage == "test":
-            num_frames = cfg.test_num_frames or (cfg.num_frames if cfg.mode == "odometry" else 1)
-        else:
-            num_frames = cfg.num_frames
-        if cfg.mode == "stereo_folder":
-            if split is None and stage != "train":
-                return None
-            return StereoFolderDataset(self.dataset_root, cfg.height, cfg.width, num_frames, split)
-        if split is None:
+        if split is None and (stage != "train" or cls.needs_split):
             return None
-        common: dict[str, Any] = {
-            "root": self.dataset_root,
-            "split_file": split,
-            "height": cfg.height,
-            "width": cfg.width,
-            "num_frames": num_frames,
-            "image_ext": cfg.image_ext,
-            "with_gt": stage != "train",
-            "cache_mb": cfg.cache_mb,
-        }
-        dataset: KittiDataset
-        if cfg.mode == "raw":
-            dataset = KittiRawDataset(**common, gt_source=cfg.gt_source)  # type: ignore[arg-type]
-        elif cfg.mode == "kitti_stereo":
-            dataset = KittiStereo2015Dataset(**common)
-        else:
-            dataset = KittiOdometryDataset(**common)
+        dataset = build(
+            root=self.dataset_root,
+            split_file=split,
+            height=cfg.height,
+            width=cfg.width,
+            num_frames=cfg.test_frames() if stage == "test" else cfg.num_frames,
+            with_gt=stage != "train" and bool(cls.ground_truth_kinds & SCORED_GROUND_TRUTH),
+            **cfg.dataset_options(),
+        )
         if cfg.check_files:
             dataset.check_files()
         return dataset
@@ -194,7 +145,8 @@ class KittiDataModule(pl.LightningDataModule):
                 # Only validation may be absent (Lightning then skips it); training/testing need a split.
                 if name != "val":
                     raise ConfigError(
-                        f"data.{name}_split", f"{self.config.mode} mode has no default {name} split"
+                        f"data.{name}_split",
+                        f"{self.config.dataset_class().__name__} needs a {name} split list: set this key",
                     )
                 continue
             if name == "train" and len(dataset) < self.config.batch_size:
@@ -252,7 +204,7 @@ class KittiDataModule(pl.LightningDataModule):
     def val_dataloader(self) -> DataLoader | list:
         if "val" not in self.datasets:
             self.setup("validate")
-        # An empty list is Lightning's "no validation" (stereo folders have no val split by default).
+        # An empty list is Lightning's "no validation" (data without a val split).
         return self._loader("val") if "val" in self.datasets else []
 
     def test_dataloader(self) -> DataLoader:
@@ -287,7 +239,7 @@ class KittiDataModule(pl.LightningDataModule):
         """Normalised intrinsics and baseline of the training data (first training sample).
 
         Returns ``fx = fx_px/W``, ``fy = fy_px/H``, ``cx = (cx_px + 0.5)/W``, ``cy = (cy_px + 0.5)/H``
-        (pixel-centre convention of :func:`undemon.data.datasets.scale_intrinsics`, so
+        (pixel-centre convention of :func:`undemon.data.datasets.resize_intrinsics_pixel_centres`, so
         :func:`intrinsics_from_camera_info` gives the exact K at any size), ``baseline`` (m), and the
         training ``height``/``width``.
         """
@@ -307,7 +259,7 @@ class KittiDataModule(pl.LightningDataModule):
 
 
 def intrinsics_from_camera_info(info: Mapping[str, float], height: int, width: int) -> torch.Tensor:
-    """``3,3`` float32 intrinsics at ``(height, width)`` from :meth:`KittiDataModule.camera_info`."""
+    """``3,3`` float32 intrinsics at ``(height, width)`` from :meth:`StereoDataModule.camera_info`."""
     return torch.tensor(
         [
             [info["fx"] * width, 0.0, info["cx"] * width - 0.5],

@@ -10,7 +10,7 @@ Conventions
 * **Pixel coordinates**: pixel ``i`` covers ``[i - 0.5, i + 0.5)``, its centre is at ``i`` (the KITTI /
   OpenCV convention of ``P_rect``). Resizing by ``s = W_net / W_native`` with an area / bilinear
   ``align_corners=False`` filter maps a native column ``x`` to ``(x + 0.5)·s - 0.5``, hence
-  ``fx' = fx·s`` and ``cx' = (cx + 0.5)·s - 0.5`` (same for y). See :func:`scale_intrinsics`.
+  ``fx' = fx·s`` and ``cx' = (cx + 0.5)·s - 0.5`` (same for y). See :func:`resize_intrinsics_pixel_centres`.
 * **Sides**: a split line names camera 2 (``l``/``2``) or camera 3 (``r``/``3``). Every sample's ``left``
   is the image the line names. For a camera-3 line the pair is mirrored (``left = fliplr(image_3)``,
   ``right = fliplr(image_2)``, ``cx -> W - 1 - cx``): the mirror image of a rectified right view is a
@@ -28,18 +28,18 @@ from __future__ import annotations
 
 import functools
 import logging
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
 from torch import Tensor
-from torch.utils.data import Dataset
 
-from undemon.errors import DataError
+from undemon.data.base import StereoDataset
+from undemon.errors import ConfigError, DataError
 from undemon.kitti.calib import RawCalib, load_cam_to_cam_calib, load_odometry_calib, load_raw_calib
 from undemon.kitti.files import (
     ImageExt,
@@ -73,8 +73,12 @@ LIST_KEYS: frozenset[str] = frozenset({"gt_depth", "gt_disp"})
 # --------------------------------------------------------------------------------------------------
 
 
-def scale_intrinsics(K: np.ndarray, native_size: tuple[int, int], size: tuple[int, int]) -> np.ndarray:
-    """Rescale ``(3,3)`` intrinsics from ``native_size`` to ``size`` (both ``(H, W)``).
+def resize_intrinsics_pixel_centres(
+    K: np.ndarray, native_size: tuple[int, int], size: tuple[int, int]
+) -> np.ndarray:
+    """Rescale ``(3,3)`` intrinsics from ``native_size`` to ``size`` (both ``(H, W)``) for an image file
+    resized to the network size (the network pyramid uses
+    :func:`undemon.geometry.scale_intrinsics_corner_origin` instead).
 
     Pixel centres at integer coordinates and an area / ``align_corners=False`` resize give
     ``fx' = fx·W/W_n``, ``cx' = (cx + 0.5)·W/W_n - 0.5`` (and the same for y with H).
@@ -138,10 +142,11 @@ class ImageCache:
         self.bytes += size
 
 
-class KittiDataset(Dataset, ABC):
+class KittiDataset(StereoDataset):
     """Shared logic of the KITTI datasets: one split line -> a stereo pair (+ temporal snippet).
 
-    A sample is a dict of tensors (see ``docs/design.md``), at network resolution ``(H, W)``:
+    A sample is a dict of tensors (see :mod:`undemon.data.base` and ``docs/design.md``), at network
+    resolution ``(H, W)``:
 
     ``left``, ``right`` (``3,H,W``); ``sources``, ``sources_right`` (``S,3,H,W``, only when
     ``num_frames > 1``, with ``source_valid`` (``S`` bool, ``False`` for a source filled at a drive
@@ -153,6 +158,12 @@ class KittiDataset(Dataset, ABC):
 
     #: The :attr:`SplitEntry.kind` this layout reads.
     kind: str = ""
+
+    @classmethod
+    def check_options(cls, options: Mapping[str, Any], prefix: str) -> None:
+        super().check_options(options, prefix)
+        if options.get("cache_mb", 0.0) < 0:
+            raise ConfigError(f"{prefix}.cache_mb", f"a size in MB >= 0 expected, got {options['cache_mb']}")
 
     def __init__(
         self,
@@ -335,7 +346,7 @@ class KittiDataset(Dataset, ABC):
         K = calib.intrinsics(entry.cam)
         if entry.cam == 3:
             K = mirror_intrinsics(K, native[1])
-        return scale_intrinsics(K, native, self.size)
+        return resize_intrinsics_pixel_centres(K, native, self.size)
 
     def _load_view(self, path: Path, native: tuple[int, int], mirror: bool) -> Tensor:
         cached = self._image_cache.get(path)
@@ -416,6 +427,12 @@ class KittiRawDataset(KittiDataset):
     """
 
     kind = "raw"
+    ground_truth_kinds = frozenset({"depth"})
+    root_layout = "the KITTI raw root, holding <date>/<date>_drive_XXXX_sync/"
+    synthetic_tree = "raw"
+    synthetic_splits: ClassVar[Mapping[str, str | None]] = {
+        stage: f"splits/{stage}_files.txt" for stage in ("train", "val", "test")
+    }
 
     def __init__(
         self,
@@ -433,6 +450,7 @@ class KittiRawDataset(KittiDataset):
         if gt_source not in (*GT_SOURCES, "none"):
             raise ValueError(f"gt_source must be one of {(*GT_SOURCES, 'none')}, got {gt_source!r}")
         self.gt_source = gt_source
+        self.ground_truth_source = gt_source
         super().__init__(
             root, split_file, height, width, num_frames, image_ext, with_gt, split_format, cache_mb
         )
@@ -485,6 +503,15 @@ class KittiStereo2015Dataset(KittiDataset):
     """
 
     kind = "kitti_stereo"
+    ground_truth_kinds = frozenset({"depth", "disparity"})
+    root_layout = "the KITTI 2015 root, holding training/image_2, image_3, calib_cam_to_cam, disp_noc_0"
+    synthetic_tree = "kitti_stereo"
+    synthetic_splits: ClassVar[Mapping[str, str | None]] = {
+        "train": None,
+        "val": "test_files.txt",
+        "test": "test_files.txt",
+    }
+    ground_truth_source = "disp_noc_0"
 
     @functools.cached_property
     def layout(self) -> StereoLayout:
@@ -544,6 +571,15 @@ class KittiOdometryDataset(KittiDataset):
     """
 
     kind = "odometry"
+    ground_truth_kinds = frozenset({"poses"})
+    root_layout = "the KITTI odometry root, holding sequences/XX/ and poses/XX.txt"
+    synthetic_tree = "odometry"
+    synthetic_splits: ClassVar[Mapping[str, str | None]] = {
+        "train": "train_files.txt",
+        "val": "val_files.txt",
+        "test": "test_files_09.txt",
+    }
+    ground_truth_source = "poses/XX.txt"
 
     @functools.cached_property
     def _poses(self) -> dict[str, np.ndarray]:

@@ -22,7 +22,7 @@ that order (``t+1`` for 2 frames, ``t-1, t+1`` for 3). Without a split list the 
 that have every neighbour (the first/last ``num_frames // 2`` frames serve only as sources); a split list
 naming a frame without neighbours is an error.
 
-Samples have the keys of :class:`undemon.data.datasets.KittiDataset`; with ``with_gt`` also ``gt_disp``
+Samples have the keys of the data contract (:mod:`undemon.data.base`); with ``with_gt`` also ``gt_disp``
 (``H,W`` float32 px at the native size, 0 = unknown), as the KITTI 2015 dataset has it.
 """
 
@@ -35,9 +35,9 @@ import numpy as np
 import torch
 import yaml
 from torch import Tensor
-from torch.utils.data import Dataset
 
-from undemon.data.datasets import scale_intrinsics
+from undemon.data.base import StereoDataset
+from undemon.data.datasets import resize_intrinsics_pixel_centres
 from undemon.errors import DataError
 from undemon.io import atomic_open
 from undemon.kitti.calib import read_calib_file
@@ -169,7 +169,7 @@ def read_disparity(path: str | Path) -> np.ndarray:
     return np.where(np.isinf(values), 0.0, values).astype(np.float32)
 
 
-class StereoFolderDataset(Dataset):
+class StereoFolderDataset(StereoDataset):
     """Stereo pairs (and temporal snippets) from the folder layout in the module docstring.
 
     Args:
@@ -181,6 +181,11 @@ class StereoFolderDataset(Dataset):
             :attr:`num_without_gt`).
         with_gt: add ``gt_disp`` to the samples; every sample needs its ``disp/`` file.
     """
+
+    ground_truth_kinds = frozenset({"disparity"})
+    root_layout = "a folder with left/, right/ and calib.yaml (undemon.data.stereo_folder)"
+    needs_split = False
+    ground_truth_source = "disp/"
 
     def __init__(
         self,
@@ -334,7 +339,7 @@ class StereoFolderDataset(Dataset):
                 [0, 0, 1],
             ]
         )
-        return scale_intrinsics(K, native_size, self.size)
+        return resize_intrinsics_pixel_centres(K, native_size, self.size)
 
     def _view(self, side: str, frame: int, native: tuple[int, int] | None) -> tuple[Tensor, tuple[int, int]]:
         path = self.root / side / self.frames[frame]

@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from undemon.config import MetricsConfig
+from undemon.config import DepthProtocolConfig
 from undemon.errors import ConfigError
 from undemon.eval.metrics import DepthMetrics
 
@@ -82,7 +82,7 @@ def gt_depth_maps(dataset: DepthSplit, split_key: str, max_images: int | None = 
 
 
 def train_set_mean_baseline(
-    train: DepthSplit, test: DepthSplit, protocol: MetricsConfig, max_train_images: int | None = 2000
+    train: DepthSplit, test: DepthSplit, protocol: DepthProtocolConfig, max_train_images: int | None = 2000
 ) -> dict[str, float]:
     """The "train set mean" row: the per-pixel mean of the training ground truth, resized to each test
     image, scored with the same :class:`DepthMetrics` as the model.
@@ -97,12 +97,7 @@ def train_set_mean_baseline(
         for m in train_maps
     ]
     mean = train_set_mean_depth(same, protocol.min_depth, protocol.max_depth)
-    metric = DepthMetrics(
-        crop=protocol.crop,
-        min_depth=protocol.min_depth,
-        max_depth=protocol.max_depth,
-        median_scaling=protocol.median_scaling,
-    )
+    metric = DepthMetrics.of(protocol)
     test_maps = gt_depth_maps(test, "data.test_split")
     metric.update([resize_mean_depth(mean, tuple(gt.shape[-2:])) for gt in test_maps], test_maps)
     return {k: float(v) for k, v in metric.compute().items()}

@@ -16,6 +16,7 @@ Per-image median scaling (monodepth2/SfMLearner, for monocular models) is an opt
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Protocol
 
 import torch
 from torch import Tensor
@@ -31,6 +32,32 @@ _CROP_FRACTIONS: dict[str, tuple[float, float, float, float]] = {
     "eigen": (0.3324324, 0.91351351, 0.0359477, 0.96405229),
 }
 CROPS: tuple[str, ...] = ("garg", "eigen", "none")
+
+
+class DepthProtocol(Protocol):
+    """The switches of a depth protocol (:class:`undemon.config.DepthProtocolConfig`, which imports this
+    module, hence a structural type)."""
+
+    crop: str
+    min_depth: float
+    max_depth: float
+    median_scaling: bool
+    post_process: bool
+
+
+def describe_depth_protocol(protocol: DepthProtocol, gt_source: str) -> str:
+    """The depth protocol in words, as table titles state it: crop, cap, ground truth, scaling, e.g.
+    ``garg crop, depth 0.001-80 m, GT lidar_x, calibrated scale``."""
+    scaling = "median scaling" if protocol.median_scaling else "calibrated scale"
+    return (
+        f"{protocol.crop} crop, depth {protocol.min_depth:g}-{protocol.max_depth:g} m, GT {gt_source}, "
+        f"{scaling}{flip_text(protocol.post_process)}"
+    )
+
+
+def flip_text(post_process: bool) -> str:
+    """How the disparity was predicted, as a protocol's description ends."""
+    return ", flip post-processing" if post_process else ""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -221,6 +248,13 @@ class DepthMetrics(PerImageMetric):
         self.min_depth = min_depth
         self.max_depth = max_depth
         self.median_scaling = median_scaling
+
+    @classmethod
+    def of(cls, protocol: DepthProtocol, keep_per_image: bool = False) -> DepthMetrics:
+        """The metric of a depth protocol (its crop, caps and scaling; the ``eval`` keys)."""
+        return cls(
+            protocol.crop, protocol.min_depth, protocol.max_depth, protocol.median_scaling, keep_per_image
+        )
 
     def image_errors(self, pred_depth: Tensor, gt_depth: Tensor) -> Tensor | None:
         """Errors ``[7]`` (float64) of one image ``[H, W]`` under this metric's settings; None if no pixel

@@ -1,6 +1,9 @@
-"""The paper's published results (UnDEMoN 2.0, Tables 1-3) as data.
+"""The paper's published results (UnDEMoN 2.0, Tables 1-3) as data, each table with the protocol
+settings its numbers were measured at.
 
-:func:`undemon.report.comparison_table` renders them above our own rows.
+:func:`undemon.report.comparison_table` renders the table that matches an evaluation's settings above
+our own rows; an evaluation at other settings (another cap, crop, GT source, baseline or snippet
+length) has no published rows, and :func:`published_caption` says so.
 
 Values are copied from the paper's tables. Keys follow our metric names:
 ``abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3`` (δ < 1.25, 1.25², 1.25³), ``d1_all`` (%), and for Table 3
@@ -9,8 +12,9 @@ Values are copied from the paper's tables. Keys follow our metric names:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from undemon.report import DEPTH_METRIC_NAMES, STEREO_METRIC_NAMES
 
@@ -98,19 +102,65 @@ ODOMETRY: tuple[PublishedRow, ...] = tuple(
     for method, cells in _ODOMETRY_TABLE.items()
 )
 
-PUBLISHED: dict[str, tuple[PublishedRow, ...]] = {
-    "eigen_80m": EIGEN_80M,
-    "eigen_50m": EIGEN_50M,
-    "kitti_stereo": KITTI_STEREO,
-    "odometry": ODOMETRY,
-}
+
+@dataclass(frozen=True)
+class PublishedTable:
+    """A published table: its rows and the protocol settings (``eval`` keys) its numbers were measured at."""
+
+    caption: str
+    rows: tuple[PublishedRow, ...]
+    settings: Mapping[str, Any]
+
+    def matches(self, settings: Any) -> bool:
+        """Whether an evaluation with ``settings`` (a protocol schema) compares with these rows."""
+        return all(getattr(settings, key) == value for key, value in self.settings.items())
+
+    def settings_text(self, keys: Sequence[str] | None = None) -> str:
+        """``key=value, ...`` of its settings (of ``keys`` only, when given)."""
+        items = [(k, v) for k, v in self.settings.items() if keys is None or k in keys]
+        return ", ".join(f"{key}={_text(value)}" for key, value in items)
 
 
-def published_rows(protocol: str, max_depth: float = 80.0) -> tuple[PublishedRow, ...]:
-    """The published rows that compare with one of our evaluations (``eigen`` at 80 or 50 m, ``kitti_stereo``,
-    ``odometry``); an Eigen cap the paper did not use has none."""
-    if protocol == "eigen":
-        return {80.0: EIGEN_80M, 50.0: EIGEN_50M}.get(float(max_depth), ())
-    if protocol in ("kitti_stereo", "odometry"):
-        return PUBLISHED[protocol]
-    raise ValueError(f"protocol must be eigen, kitti_stereo or odometry, got {protocol!r}")
+def _text(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+_EIGEN = {"crop": "garg", "min_depth": 1e-3, "median_scaling": False, "gt_source": "lidar_x"}
+#: Table 1 (eval=eigen), at the two caps the paper reports.
+EIGEN_TABLES: tuple[PublishedTable, ...] = (
+    PublishedTable("UnDEMoN 2.0 Table 1, 80 m", EIGEN_80M, {**_EIGEN, "max_depth": 80.0}),
+    PublishedTable("UnDEMoN 2.0 Table 1, 50 m", EIGEN_50M, {**_EIGEN, "max_depth": 50.0}),
+)
+#: Table 2 (eval=kitti_stereo).
+KITTI_STEREO_TABLES: tuple[PublishedTable, ...] = (
+    PublishedTable(
+        "UnDEMoN 2.0 Table 2",
+        KITTI_STEREO,
+        {"min_depth": 1e-3, "max_depth": 80.0, "stereo_baseline": 0.54},
+    ),
+)
+#: Table 3 (eval=odometry): 3-frame snippets.
+ODOMETRY_TABLES: tuple[PublishedTable, ...] = (
+    PublishedTable("UnDEMoN 2.0 Table 3", ODOMETRY, {"snippet_length": 3}),
+)
+
+
+def published_rows(tables: Sequence[PublishedTable], settings: Any) -> tuple[PublishedRow, ...]:
+    """The rows of the table measured at ``settings``; none when no table was."""
+    return next((table.rows for table in tables if table.matches(settings)), ())
+
+
+def published_caption(tables: Sequence[PublishedTable], settings: Any) -> str:
+    """The line above the comparison table: which published table it shows, or that none was measured at
+    these settings and where each differs (``max_depth=80 (here 30)``)."""
+    table = next((table for table in tables if table.matches(settings)), None)
+    if table is not None:
+        return f"Published rows: {table.caption} ({table.settings_text()})."
+    if not tables:
+        return "Published rows: none for this protocol."
+    differences = []
+    for t in tables:
+        keys = [k for k, v in t.settings.items() if getattr(settings, k) != v]
+        here = ", ".join(f"{t.settings_text([k])} (here {_text(getattr(settings, k))})" for k in keys)
+        differences.append(f"{t.caption} has {here}")
+    return f"Published rows: none at these settings; {'; '.join(differences)}."

@@ -1,0 +1,54 @@
+"""``eval=stereo_folder``: your own rig (:mod:`undemon.data.stereo_folder` with ``disp/``), ground-truth
+disparity in pixels at its native size -> EPE, bad-1/2/3 px and D1
+(:class:`~undemon.eval.stereo.DisparityMetrics`); without a split, every pair with a ``disp/`` file.
+"""
+
+from __future__ import annotations
+
+import time
+
+from torch import nn
+
+from undemon.config import StereoFolderConfig
+from undemon.data.stereo_folder import StereoFolderDataset
+from undemon.eval.metrics import flip_text
+from undemon.eval.protocol import Job, Protocol, Result, csv_writer, disparity_result, model_pass, numbers
+from undemon.eval.stereo import DisparityMetrics
+from undemon.report import DISPARITY_METRIC_NAMES
+
+
+def run(dispnet: nn.Module, job: Job) -> Result:
+    dataset = StereoFolderDataset(
+        job.root, *job.size, split_file=job.split_file, with_gt=True, **job.dataset_options
+    )
+    raw, processed, extras = model_pass(dispnet, dataset, job)
+
+    started = time.perf_counter()
+    metric = DisparityMetrics(keep_per_image=True)
+    disps = processed if processed is not None else raw
+    for i, (disp, extra) in enumerate(zip(disps, extras, strict=True)):
+        metric.update([disp], [extra["gt_disp"]], index=[i])
+    metrics = numbers(metric.compute())
+    job.timing["evaluation"] = time.perf_counter() - started
+
+    rows = [{**row, "image": name} for row, name in zip(metric.per_image(), dataset.names, strict=True)]
+    # Without a split list the pairs without a disp/ file are left out: the report counts them.
+    counts = {**metric.counts(), "num_without_gt": dataset.num_without_gt}
+    return disparity_result(
+        job,
+        metrics,
+        counts,
+        csv_writer(rows, ["index", "image", *DISPARITY_METRIC_NAMES]),
+        (raw, processed),
+        (),
+        DISPARITY_METRIC_NAMES,
+    )
+
+
+def describe(settings: StereoFolderConfig) -> str:
+    return f"GT disp/ in px at native size, no crop, no scaling{flip_text(settings.post_process)}"
+
+
+STEREO_FOLDER = Protocol(
+    settings=StereoFolderConfig, dataset=StereoFolderDataset, run=run, describe=describe, needs_split=False
+)
