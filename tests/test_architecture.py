@@ -124,3 +124,65 @@ def test_the_config_module_imports_no_torch_at_import_time() -> None:
     code = "import sys, undemon.config; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+# ------------------------------------------------------------------------- dataset choice by class
+#: Names of datasets and of the modes that once chose them.
+DATASET_NAMES = frozenset({"raw", "eigen", "kitti_stereo", "stereo2015", "odometry", "stereo_folder"})
+#: Where those names are data, not a choice: the KITTI split-line kinds and layouts (``undemon.kitti``)
+#: and the synthetic world, which writes one tree per layout.
+NAME_HOMES = ("undemon.kitti", "undemon.data.synthetic")
+
+
+def _names_in(node: ast.AST) -> set[str]:
+    """The dataset names among a node's string constants (itself, or the items of a tuple/list/set)."""
+    items = node.elts if isinstance(node, (ast.Tuple, ast.List, ast.Set)) else [node]
+    return {i.value for i in items if isinstance(i, ast.Constant) and i.value in DATASET_NAMES}
+
+
+def dataset_name_chains(source: str) -> list[str]:
+    """``line: code`` of every comparison of a value with a dataset name (``mode == "odometry"``,
+    ``mode not in ("odometry", "stereo_folder")``), every ``match`` case on one, and every list of two or
+    more of them or mapping keyed by them (``DATA_MODES = ("raw", ...)``, ``{"odometry": ..., ...}``): the
+    choice of a dataset spelled as a string chain instead of read from the dataset class."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Compare):
+            hit = any(_names_in(n) for n in (node.left, *node.comparators))
+        elif isinstance(node, ast.MatchValue):
+            hit = bool(_names_in(node.value))
+        elif isinstance(node, ast.Dict):
+            hit = len({k.value for k in node.keys if isinstance(k, ast.Constant)} & DATASET_NAMES) >= 2
+        elif isinstance(node, (ast.Tuple, ast.List, ast.Set)):
+            hit = len(_names_in(node)) >= 2
+        else:
+            continue
+        if hit:
+            found.append(f"{node.lineno}: {ast.get_source_segment(source, node)}")
+    return found
+
+
+def test_no_dataset_choice_by_name_outside_its_home() -> None:
+    """Which dataset, which validation metric, which baseline, which protocol's data: read from the
+    dataset class (``data.dataset._target_``, ``ground_truth_kinds``, ``synthetic_tree``), never from a
+    list of names."""
+    offenders = {
+        name: chains
+        for name, path in _modules().items()
+        if not name.startswith(NAME_HOMES) and (chains := dataset_name_chains(path.read_text()))
+    }
+    assert offenders == {}
+
+
+def test_the_chain_finder_finds_chains() -> None:
+    # The check above must be able to fail.
+    source = (
+        'if cfg.mode == "stereo_folder":\n    pass\n'
+        'ok = mode not in ("odometry", "stereo_folder")\n'
+        'MONITORS = {"odometry": "val/ate", "stereo_folder": "val/recon"}\n'
+        'match mode:\n    case "raw":\n        pass\n'
+        'MODES = ("raw", "odometry")\n'
+        'fine = kind == "depth" or {"depth": 1, "poses": 2} or ("garg", "eigen")\n'
+    )
+    found = [line.split(":")[0] for line in dataset_name_chains(source)]
+    assert sorted(set(found), key=int) == ["1", "3", "4", "6", "8"]
