@@ -1,4 +1,4 @@
-"""Running ``python train.py`` as a subprocess, for the end-to-end tests of issue 7 (resume, DDP,
+"""Running ``python train.py`` as a subprocess, for the end-to-end tests (resume, DDP,
 determinism, bad input). Not a test module: the tests import it (pytest puts tests/ on sys.path)."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TypeVar
 
@@ -36,15 +36,23 @@ def train_cmd(*overrides: str, fast: bool = True) -> list[str]:
     return [sys.executable, str(TRAIN), *(FAST if fast else ()), *overrides]
 
 
-def start(cmd: Sequence[str], log: Path, new_session: bool = False) -> subprocess.Popen[bytes]:
+def start(
+    cmd: Sequence[str], log: Path, new_session: bool = False, env: Mapping[str, str] | None = None
+) -> subprocess.Popen[bytes]:
     """Start ``cmd`` with stdout and stderr into ``log`` (a file, so a chatty run cannot block on a pipe).
 
     ``new_session``: the command leads a process group of its own, so that it can be killed together
-    with the processes it starts (the DDP ranks): ``os.killpg(proc.pid, signal.SIGKILL)``.
+    with the processes it starts (the DDP ranks): ``os.killpg(proc.pid, signal.SIGKILL)``. ``env``: the
+    environment of the command (default: this process's).
     """
     with log.open("wb") as out:
         return subprocess.Popen(
-            list(cmd), cwd=log.parent, stdout=out, stderr=subprocess.STDOUT, start_new_session=new_session
+            list(cmd),
+            cwd=log.parent,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=new_session,
+            env=None if env is None else dict(env),
         )
 
 
@@ -59,9 +67,11 @@ def finish(proc: subprocess.Popen[bytes], log: Path, timeout: float = 900) -> tu
     return proc.returncode, log.read_text(errors="replace")
 
 
-def run(cmd: Sequence[str], log: Path, timeout: float = 900) -> tuple[int, str]:
+def run(
+    cmd: Sequence[str], log: Path, timeout: float = 900, env: Mapping[str, str] | None = None
+) -> tuple[int, str]:
     """Run ``cmd`` to the end; its exit status and output."""
-    return finish(start(cmd, log), log, timeout)
+    return finish(start(cmd, log, env=env), log, timeout)
 
 
 def wait_for(probe: Callable[[], T | None], proc: subprocess.Popen[bytes], timeout: float = 900) -> T:
