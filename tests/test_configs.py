@@ -193,7 +193,7 @@ def test_each_data_group_brings_its_recipe(compose_train, tmp_path: Path) -> Non
     assert cfg.optimized_metric == "val/recon_bis"
     validate_train_config(cfg)
     # The command line still picks the model, e.g. for a video sequence.
-    cfg = compose_train("data=stereo_folder", "model=d_dis_p", "data.num_frames=3")
+    cfg = compose_train("data=stereo_folder", f"data.root={rig}", "model=d_dis_p", "data.num_frames=3")
     assert cfg.model.name == "d_dis_p" and cfg.data.num_frames == 3
     validate_train_config(cfg)
     # KITTI gets the schema's paper defaults, not the 64x128 synthetic recipe.

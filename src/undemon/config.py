@@ -934,8 +934,10 @@ def validate_train_config(cfg: DictConfig) -> None:
     """Start-up checks of a composed ``train`` config; raise :class:`ConfigError` naming the key."""
     _check_experiment_choice()
     model = to_dataclass(cfg.model, ModelConfig)
-    data = cfg.data
-    validate_model_config(model, int(data.height), int(data.width), int(data.num_frames))
+    # The dataset class and its options too, before any file of the run is written.
+    data: DataConfig = to_dataclass(cfg.data, DataConfig, "data")
+    data.validate()
+    validate_model_config(model, data.height, data.width, data.num_frames)
     trainer = cfg.trainer
     if (trainer.max_steps is None or trainer.max_steps < 0) and trainer.max_epochs is None:
         raise ConfigError("trainer.max_steps", "set trainer.max_steps (or trainer.max_epochs)")
