@@ -15,13 +15,12 @@ from lightning.pytorch import seed_everything
 from PIL import Image
 
 from undemon.config import DataConfig
-from undemon.data.base import dataset_target
+from undemon.data.base import dataset_target, resize_intrinsics_pixel_centres
 from undemon.data.datamodule import StereoDataModule, intrinsics_from_camera_info
 from undemon.data.datasets import (
     KittiOdometryDataset,
     KittiRawDataset,
     KittiStereo2015Dataset,
-    resize_intrinsics_pixel_centres,
 )
 from undemon.data.stereo_folder import StereoFolderDataset
 from undemon.errors import ConfigError, DataError

@@ -11,13 +11,12 @@ import pytest
 import torch
 from PIL import Image
 
+from undemon.data.base import mirror_intrinsics, resize_intrinsics_pixel_centres
 from undemon.data.datasets import (
     KittiOdometryDataset,
     KittiRawDataset,
     KittiStereo2015Dataset,
     collate,
-    mirror_intrinsics,
-    resize_intrinsics_pixel_centres,
 )
 from undemon.errors import DataError
 from undemon.kitti.calib import load_odometry_calib, load_raw_calib, read_calib_file

@@ -58,8 +58,8 @@ from PIL import Image, ImageSequence, UnidentifiedImageError
 from rich.progress import Progress
 
 from undemon.checkpoint import build_dispnet
+from undemon.data.base import resize_intrinsics_pixel_centres
 from undemon.data.datamodule import intrinsics_from_camera_info
-from undemon.data.datasets import resize_intrinsics_pixel_centres
 from undemon.errors import ConfigError, DataError
 from undemon.geometry import backproject
 from undemon.inference import (

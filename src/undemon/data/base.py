@@ -22,6 +22,9 @@ at ``(H, W)``), ``baseline`` (``()`` m), ``index`` (``()`` int64), ``native_size
 What the generic code reads of the class (no list of dataset names anywhere): the validation metric
 that ranks checkpoints and the "train set mean" baseline follow :attr:`StereoDataset.ground_truth_kinds`,
 snippet lengths and the test loader's snippets too (pose ground truth is scored on snippets).
+
+The ``K`` of a sample follows the pixel-centre rule for an image file resized to the network size
+(:func:`resize_intrinsics_pixel_centres`) and of a mirrored one (:func:`mirror_intrinsics`).
 """
 
 from __future__ import annotations
@@ -45,7 +48,9 @@ __all__ = [
     "StereoDataset",
     "check_options",
     "dataset_target",
+    "mirror_intrinsics",
     "option_names",
+    "resize_intrinsics_pixel_centres",
 ]
 
 #: Constructor arguments the DataModule passes itself; the data config's dataset node may not set them.
@@ -99,6 +104,35 @@ class StereoDataset(Dataset, ABC):
         check_options(cls, options, prefix)
 
 
+# --------------------------------------------------------------- intrinsics of resized, mirrored images
+def resize_intrinsics_pixel_centres(
+    K: np.ndarray, native_size: tuple[int, int], size: tuple[int, int]
+) -> np.ndarray:
+    """Rescale ``(3,3)`` intrinsics from ``native_size`` to ``size`` (both ``(H, W)``) for an image file
+    resized to the network size (the network pyramid uses
+    :func:`undemon.geometry.scale_intrinsics_corner_origin` instead).
+
+    Pixel centres at integer coordinates and an area / ``align_corners=False`` resize give
+    ``fx' = fx·W/W_n``, ``cx' = (cx + 0.5)·W/W_n - 0.5`` (and the same for y with H).
+    """
+    sy, sx = size[0] / native_size[0], size[1] / native_size[1]
+    out = np.array(K, dtype=np.float64, copy=True)
+    out[0, 0] *= sx
+    out[0, 1] *= sx
+    out[0, 2] = (out[0, 2] + 0.5) * sx - 0.5
+    out[1, 1] *= sy
+    out[1, 2] = (out[1, 2] + 0.5) * sy - 0.5
+    return out
+
+
+def mirror_intrinsics(K: np.ndarray, width: int) -> np.ndarray:
+    """Intrinsics of the horizontally flipped image: ``x' = W - 1 - x`` gives ``cx' = W - 1 - cx``."""
+    out = np.array(K, dtype=np.float64, copy=True)
+    out[0, 2] = width - 1 - out[0, 2]
+    return out
+
+
+# ------------------------------------------------------------------------------------- the options
 def dataset_target(cls: type) -> str:
     """The ``_target_`` that names ``cls`` (``module.QualName``)."""
     return f"{cls.__module__}.{cls.__qualname__}"

@@ -239,7 +239,7 @@ class StereoDataModule(pl.LightningDataModule):
         """Normalised intrinsics and baseline of the training data (first training sample).
 
         Returns ``fx = fx_px/W``, ``fy = fy_px/H``, ``cx = (cx_px + 0.5)/W``, ``cy = (cy_px + 0.5)/H``
-        (pixel-centre convention of :func:`undemon.data.datasets.resize_intrinsics_pixel_centres`, so
+        (pixel-centre convention of :func:`undemon.data.base.resize_intrinsics_pixel_centres`, so
         :func:`intrinsics_from_camera_info` gives the exact K at any size), ``baseline`` (m), and the
         training ``height``/``width``.
         """

@@ -10,7 +10,8 @@ Conventions
 * **Pixel coordinates**: pixel ``i`` covers ``[i - 0.5, i + 0.5)``, its centre is at ``i`` (the KITTI /
   OpenCV convention of ``P_rect``). Resizing by ``s = W_net / W_native`` with an area / bilinear
   ``align_corners=False`` filter maps a native column ``x`` to ``(x + 0.5)·s - 0.5``, hence
-  ``fx' = fx·s`` and ``cx' = (cx + 0.5)·s - 0.5`` (same for y). See :func:`resize_intrinsics_pixel_centres`.
+  ``fx' = fx·s`` and ``cx' = (cx + 0.5)·s - 0.5`` (same for y). See
+  :func:`undemon.data.base.resize_intrinsics_pixel_centres`.
 * **Sides**: a split line names camera 2 (``l``/``2``) or camera 3 (``r``/``3``). Every sample's ``left``
   is the image the line names. For a camera-3 line the pair is mirrored (``left = fliplr(image_3)``,
   ``right = fliplr(image_2)``, ``cx -> W - 1 - cx``): the mirror image of a rectified right view is a
@@ -38,7 +39,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from undemon.data.base import StereoDataset
+from undemon.data.base import StereoDataset, mirror_intrinsics, resize_intrinsics_pixel_centres
 from undemon.errors import ConfigError, DataError
 from undemon.kitti.calib import RawCalib, load_cam_to_cam_calib, load_odometry_calib, load_raw_calib
 from undemon.kitti.files import (
@@ -66,38 +67,6 @@ log = logging.getLogger(__name__)
 
 #: Sample keys whose tensors differ in size between samples (native-resolution GT): collated as lists.
 LIST_KEYS: frozenset[str] = frozenset({"gt_depth", "gt_disp"})
-
-
-# --------------------------------------------------------------------------------------------------
-# Intrinsics of resized and mirrored images
-# --------------------------------------------------------------------------------------------------
-
-
-def resize_intrinsics_pixel_centres(
-    K: np.ndarray, native_size: tuple[int, int], size: tuple[int, int]
-) -> np.ndarray:
-    """Rescale ``(3,3)`` intrinsics from ``native_size`` to ``size`` (both ``(H, W)``) for an image file
-    resized to the network size (the network pyramid uses
-    :func:`undemon.geometry.scale_intrinsics_corner_origin` instead).
-
-    Pixel centres at integer coordinates and an area / ``align_corners=False`` resize give
-    ``fx' = fx·W/W_n``, ``cx' = (cx + 0.5)·W/W_n - 0.5`` (and the same for y with H).
-    """
-    sy, sx = size[0] / native_size[0], size[1] / native_size[1]
-    out = np.array(K, dtype=np.float64, copy=True)
-    out[0, 0] *= sx
-    out[0, 1] *= sx
-    out[0, 2] = (out[0, 2] + 0.5) * sx - 0.5
-    out[1, 1] *= sy
-    out[1, 2] = (out[1, 2] + 0.5) * sy - 0.5
-    return out
-
-
-def mirror_intrinsics(K: np.ndarray, width: int) -> np.ndarray:
-    """Intrinsics of the horizontally flipped image: ``x' = W - 1 - x`` gives ``cx' = W - 1 - cx``."""
-    out = np.array(K, dtype=np.float64, copy=True)
-    out[0, 2] = width - 1 - out[0, 2]
-    return out
 
 
 # --------------------------------------------------------------------------------------------------

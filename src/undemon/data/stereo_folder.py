@@ -36,8 +36,7 @@ import torch
 import yaml
 from torch import Tensor
 
-from undemon.data.base import StereoDataset
-from undemon.data.datasets import resize_intrinsics_pixel_centres
+from undemon.data.base import StereoDataset, resize_intrinsics_pixel_centres
 from undemon.errors import DataError
 from undemon.io import atomic_open
 from undemon.kitti.calib import read_calib_file
