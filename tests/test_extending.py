@@ -18,14 +18,14 @@ from train_cli import REPO_ROOT, run, train_cmd
 from undemon.config import DataConfig, to_dataclass
 from undemon.errors import ConfigError
 
-#: The researcher's own code and configs: a dataset class and its data option.
-EXTENDING = Path(__file__).resolve().parent / "extending"
-SEARCHPATH = f"hydra.searchpath=[file://{EXTENDING / 'conf'}]"
+TESTS = Path(__file__).resolve().parent
+#: The researcher's own configs (a data option), beside their code (the package ``extending``).
+SEARCHPATH = f"hydra.searchpath=[file://{TESTS / 'extending' / 'conf'}]"
 
 
 def _env() -> dict[str, str]:
-    """The environment of a run whose ``_target_`` names a class of tests/extending."""
-    path = os.pathsep.join(p for p in (str(EXTENDING), os.environ.get("PYTHONPATH")) if p)
+    """The environment of a run whose ``_target_`` names a class of tests/extending (``extending.*``)."""
+    path = os.pathsep.join(p for p in (str(TESTS), os.environ.get("PYTHONPATH")) if p)
     return {**os.environ, "PYTHONPATH": path}
 
 
@@ -80,7 +80,7 @@ def test_a_dataset_of_ones_own_trains_with_train_py(tmp_path: Path) -> None:
 def test_a_bad_option_of_ones_own_dataset_names_its_key(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.syspath_prepend(str(EXTENDING))
+    monkeypatch.syspath_prepend(str(TESTS))
     root = texture_root(tmp_path / "texture")
     GlobalHydra.instance().clear()
     with initialize(config_path="../conf", version_base="1.3"):
