@@ -24,9 +24,10 @@ defaults:
   - callbacks: default
   - paths: default
   - hydra: default
-  # The recipe of the chosen data, conf/experiment/<data>.yaml (the synthetic world's, the stereo
-  # folder's; KITTI's are the schema's paper defaults). An experiment named on the command line wins.
-  - experiment: ${data}
+  # The recipe of the chosen data, conf/experiment/<data>.yaml, where there is one (the synthetic
+  # world's, the stereo folder's, KITTI's); data without one trains with the schema's defaults. An
+  # experiment named on the command line wins.
+  - optional experiment: ${data}
   # Sweeps (`hparams_search=ablation`, `hparams_search=optuna`), off by default.
   - hparams_search: null
   # Debugging runs (`debug=fast_dev_run`, `limit`, `overfit`, `profiler`, `default`), off by default.

@@ -16,7 +16,14 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from undemon.config import EvalRunConfig, PredictConfig, TrainConfig, checkpoint_filename, val_monitor
+from undemon.config import (
+    PROTOCOLS,
+    EvalRunConfig,
+    PredictConfig,
+    TrainConfig,
+    checkpoint_filename,
+    val_monitor,
+)
 from undemon.machine import cpu_precision, num_workers
 
 
@@ -101,6 +108,9 @@ def register_configs() -> None:
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="eval_schema", node=EvalRunConfig)
     cs.store(name="predict_schema", node=PredictConfig)
+    for name, schema in PROTOCOLS.items():
+        # Outside the eval group, so that the schemas are not among its options (eval.py --help).
+        cs.store(group="schema/eval", name=name, node=schema)
     for name, resolver in RESOLVERS.items():
         if not OmegaConf.has_resolver(name):
             OmegaConf.register_new_resolver(name, resolver)
