@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from undemon.cli.table import HIGHER_IS_BETTER, main
+from undemon.cli.table import HIGHER_IS_BETTER, main, t_quantile
 from undemon.report import DEPTH_METRIC_NAMES
 
 KEYS = list(DEPTH_METRIC_NAMES)
@@ -190,3 +191,34 @@ def test_significant_figures_cells() -> None:
     cells = [format_significant(v) for v in (2421.3, 0.000842, 1.0, 0.5, 7, None, float("nan"), "x", True)]
     assert cells == ["2421", "0.000842", "1.00", "0.500", "7", "-", "-", "x", "True"]
     assert format_significant(-12.345, digits=2) == "-12" and format_significant(0.0) == "0"
+
+
+@pytest.mark.parametrize(
+    ("df", "expected"),
+    [
+        (1, 12.7062047),
+        (2, 4.30265273),
+        (4, 2.77644511),
+        (10, 2.22813885),
+        (30, 2.04227246),
+        (1000, 1.96233908),
+    ],
+)
+def test_t_quantile_known_answers(df: int, expected: float) -> None:
+    assert t_quantile(0.975, df) == pytest.approx(expected, rel=1e-7)
+    assert t_quantile(0.025, df) == pytest.approx(-expected, rel=1e-7)
+
+
+@pytest.mark.parametrize("p", [0.5, 0.6, 0.9, 0.975, 0.999, 1e-6])
+def test_t_quantile_matches_the_closed_forms_for_one_and_two_degrees_of_freedom(p: float) -> None:
+    assert t_quantile(p, 1) == pytest.approx(-1 / math.tan(math.pi * p), rel=1e-12, abs=1e-15)
+    two = (2 * p - 1) / math.sqrt(2 * p * (1 - p))
+    assert t_quantile(p, 2) == pytest.approx(two, rel=1e-12, abs=1e-15)
+
+
+def test_t_quantile_tends_to_the_normal_quantile_and_rejects_bad_arguments() -> None:
+    # z + (z^3 + z) / (4 df) + O(df^-2) with z = 1.9599639845 (the Cornish-Fisher expansion): 1.9599642218.
+    assert t_quantile(0.975, 1e7) == pytest.approx(1.9599642218, rel=1e-8)
+    for p, df in [(0.0, 3), (1.0, 3), (0.5, 0), (0.9, -1)]:
+        with pytest.raises(ValueError, match="t_quantile needs"):
+            t_quantile(p, df)

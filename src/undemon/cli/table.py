@@ -174,6 +174,95 @@ def find_unfinished(sweep_dir: Path) -> list[Path]:
     return [job for job in jobs if not (job / "metrics.json").is_file()]
 
 
+# ----------------------------------------------------------------------------------------- Student t
+
+_CF_EPS: Final[float] = 1e-15
+_CF_MAX_TERMS: Final[int] = 10_000
+_CF_TINY: Final[float] = 1e-300
+_T_MAX: Final[float] = 1e150
+"""Where :func:`t_quantile`'s bracket stops growing: ``t * t`` must stay finite. Only ``p`` within about
+1e-150 of 0 or 1 (for one degree of freedom) lies beyond, far past any confidence level."""
+
+
+def _beta_fraction(a: float, b: float, x: float) -> float:
+    """The continued fraction of the incomplete beta function, by the modified Lentz method.
+
+    Converges fast for ``x < (a + 1) / (a + b + 2)``; :func:`_betainc_pair` swaps ``a`` and ``b``
+    otherwise.
+    """
+    c, d = 1.0, 1.0 - (a + b) * x / (a + 1.0)
+    d = 1.0 / (d if abs(d) > _CF_TINY else _CF_TINY)
+    fraction = d
+    for m in range(1, _CF_MAX_TERMS):
+        # Two terms per step: the even coefficient m(b-m)x / ..., then the odd -(a+m)(a+b+m)x / ...
+        for coefficient in (
+            m * (b - m) * x / ((a + 2 * m - 1.0) * (a + 2 * m)),
+            -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1.0)),
+        ):
+            d = 1.0 + coefficient * d
+            d = 1.0 / (d if abs(d) > _CF_TINY else _CF_TINY)
+            c = 1.0 + coefficient / c
+            c = c if abs(c) > _CF_TINY else _CF_TINY
+            fraction *= c * d
+        if abs(c * d - 1.0) < _CF_EPS:
+            return fraction
+    raise ArithmeticError(f"incomplete beta continued fraction did not converge (a={a}, b={b}, x={x})")
+
+
+def _betainc_pair(a: float, b: float, x: float, y: float) -> tuple[float, float]:
+    """``(I_x(a, b), I_y(b, a))`` with ``y = 1 - x`` as the caller computed it: the regularized incomplete
+    beta function and its complement, for ``a, b > 0``, ``0 < x < 1``.
+
+    The one on the side where the continued fraction converges is computed, the other is 1 minus it, so
+    the smaller of the two keeps its relative precision (``1.0 - x`` here would lose a small ``y``'s).
+    """
+    log_front = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log(y)
+    if x < (a + 1.0) / (a + b + 2.0):
+        value = math.exp(log_front) * _beta_fraction(a, b, x) / a
+        return value, 1.0 - value
+    complement = math.exp(log_front) * _beta_fraction(b, a, y) / b
+    return 1.0 - complement, complement
+
+
+def _t_halves(t: float, df: float) -> tuple[float, float]:
+    """``(P(0 < T < t), P(T > t))`` of Student's t with ``df`` degrees of freedom, for ``t > 0``; they sum
+    to 1/2 and each is computed, not found as 1/2 minus the other."""
+    x, y = df / (df + t * t), t * t / (df + t * t)
+    tail, central = _betainc_pair(df / 2.0, 0.5, x, y)
+    return 0.5 * central, 0.5 * tail
+
+
+def t_quantile(p: float, df: float) -> float:
+    """Student-t inverse CDF: the ``t`` with ``P(T <= t) = p``, for ``0 < p < 1`` and ``df > 0``.
+
+    Bisection down to adjacent floats on the incomplete beta function (Lentz's continued fraction), so
+    any ``df`` works, not a table's. Relative error (against 60-digit mpmath): below 1e-12 for ``df`` up
+    to 1000, 1e-10 at 1e5, 1e-7 at 1e8, where the ``lgamma`` differences lose digits.
+    """
+    if not 0.0 < p < 1.0 or not df > 0.0:
+        raise ValueError(f"t_quantile needs 0 < p < 1 and df > 0, got p={p}, df={df}")
+    if p == 0.5:
+        return 0.0
+    # Match whichever of P(0 < T < |t|) and P(T > |t|) is smaller: its target is exact (p - 0.5 and 1 - p
+    # have no rounding error where they are used) and so is its computed value.
+    central, tail = abs(p - 0.5), min(p, 1.0 - p)
+    use_tail = tail < central
+    low, high = 0.0, 1.0
+
+    def below(t: float) -> bool:
+        """Whether ``t`` lies below ``|quantile|``."""
+        t_central, t_tail = _t_halves(t, df)
+        return t_tail > tail if use_tail else t_central < central
+
+    while below(high):
+        if high >= _T_MAX:
+            raise ValueError(f"t_quantile: p={p} is too close to 0 or 1 for df={df}")
+        low, high = high, 2.0 * high
+    while (mid := 0.5 * (low + high)) not in (low, high):
+        low, high = (mid, high) if below(mid) else (low, mid)
+    return mid if p > 0.5 else -mid
+
+
 # ------------------------------------------------------------------------------------------- the table
 
 
