@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from undemon.cli.table import HIGHER_IS_BETTER, main, t_quantile
+from undemon.cli.table import HIGHER_IS_BETTER, main, t_interval, t_quantile
 from undemon.report import DEPTH_METRIC_NAMES
 
 KEYS = list(DEPTH_METRIC_NAMES)
@@ -55,9 +55,20 @@ def sweep(tmp_path: Path) -> Path:
     return root
 
 
+def _md_tables(text: str) -> list[dict[str, list[str]]]:
+    """Each markdown table in ``text`` as ``{first cell: other cells}`` of its body rows."""
+    tables: list[list[list[str]]] = []
+    for line, previous in zip(text.splitlines(), ["", *text.splitlines()], strict=False):
+        if line.startswith("|"):
+            if not previous.startswith("|"):
+                tables.append([])
+            tables[-1].append([c.strip() for c in line.strip().strip("|").split("|")])
+    return [{r[0]: r[1:] for r in rows[2:]} for rows in tables]
+
+
 def _md_rows(text: str) -> dict[str, list[str]]:
-    rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in text.splitlines()]
-    return {r[0]: r[1:] for r in rows[2:]}
+    """The body rows of the first table (Table 1)."""
+    return _md_tables(text)[0]
 
 
 def test_three_models_two_seeds(sweep: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -112,6 +123,7 @@ def test_single_seed_reads_na_and_out_and_format_options(
     md = (root / "ablation_table.md").read_text()
     assert _md_rows(md)["Ours D"][2] == "0.3000 ± n/a"
     assert "**" not in md  # a single model has nothing to be best against
+    assert "Paired difference" not in md and len(_md_tables(md)) == 1  # nor to be compared with
 
 
 def test_model_and_seed_fall_back_to_the_hydra_records(tmp_path: Path) -> None:
@@ -222,3 +234,115 @@ def test_t_quantile_tends_to_the_normal_quantile_and_rejects_bad_arguments() -> 
     for p, df in [(0.0, 3), (1.0, 3), (0.5, 0), (0.9, -1)]:
         with pytest.raises(ValueError, match="t_quantile needs"):
             t_quantile(p, df)
+
+
+def test_t_interval_by_hand() -> None:
+    # 1..5: mean 3, sd sqrt(2.5) = 1.5811388, se = sd / sqrt(5) = 0.7071068, t_{0.975,4} = 2.77644511.
+    interval = t_interval([1.0, 2.0, 3.0, 4.0, 5.0])
+    assert interval.mean == 3.0
+    assert (interval.low, interval.high) == pytest.approx((3 - 1.9632432, 3 + 1.9632432), abs=1e-7)
+    assert interval.excludes_zero
+    assert not t_interval([-1.0, 2.0]).excludes_zero
+    one = t_interval([0.5])
+    assert (one.mean, one.low, one.high, one.excludes_zero) == (0.5, None, None, False)
+
+
+def _paired_csv(folder: Path) -> dict[str, dict[str, str]]:
+    with (folder / "ablation_paired.csv").open() as f:
+        return {r["model"]: r for r in csv.DictReader(f)}
+
+
+def test_paired_differences_by_hand(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Three seeds; each run is BASE made worse by an offset, so every error differs by the same amount
+    and every δ by its negative. abs_rel (= 0.30 + offset):
+
+    seed        0     1     2    differences to d      mean     sd            half = t · sd / sqrt(3)
+    d         0.20  0.22  0.25
+    d_dis     0.19  0.20  0.24   -0.01 -0.02 -0.01   -0.01333  0.01/sqrt(3)  4.30265273 · 0.01/3 = 0.0143422
+    d_dis_p   0.17  0.18  0.23   -0.03 -0.04 -0.02   -0.03     0.01          4.30265273 · 0.01/sqrt(3)
+                                                                             = 0.0248414
+    with t_{0.975,2} = 4.30265273: d_dis [-0.0276755, 0.0010088] holds 0, d_dis_p [-0.0548414, -0.0051586]
+    does not (bold).
+    """
+    root = tmp_path / "multirun"
+    offsets = {"d": (-0.10, -0.08, -0.05), "d_dis": (-0.11, -0.10, -0.06), "d_dis_p": (-0.13, -0.12, -0.07)}
+    for model, per_seed in offsets.items():
+        for seed, offset in enumerate(per_seed):
+            _write_run(root / f"{model}-{seed}", model, seed, _metrics(offset))
+    assert main([str(root)]) == 0
+    stdout = capsys.readouterr().out
+    md = (root / "ablation_table.md").read_text()
+    assert stdout == md  # the CLI prints both tables
+
+    assert "\nPaired difference to Ours D (same seeds, 95 % t-interval)\n" in md
+    assert "bold: the interval excludes 0" in md and "δ metrics: higher is better" in md
+    table1, paired = _md_tables(md)
+    assert list(table1) == ["Train set mean", "Ours D", "Ours D+DIS", "UnDEMoN 2.0"]
+    assert list(paired) == ["Ours D+DIS", "UnDEMoN 2.0"]
+    d_dis, d_dis_p = paired["Ours D+DIS"], paired["UnDEMoN 2.0"]
+    assert d_dis[:2] == ["3", "-0.0133 [-0.0277, 0.0010]"]
+    assert d_dis[5] == "0.0133 [-0.0010, 0.0277]"  # a1: the negated differences
+    assert d_dis_p[:2] == ["3", "**-0.0300 [-0.0548, -0.0052]**"]
+    assert d_dis_p[5:] == ["**0.0300 [0.0052, 0.0548]**"] * 3
+
+    rows = _paired_csv(root)
+    assert list(rows) == ["d_dis", "d_dis_p"]
+    row = rows["d_dis"]
+    assert (row["method"], row["reference_model"], row["n_paired"], row["seeds"], row["unpaired_seeds"]) == (
+        "Ours D+DIS",
+        "d",
+        "3",
+        "0;1;2",
+        "",
+    )
+    assert float(row["rmse_diff"]) == pytest.approx(-0.01 / 0.75, abs=1e-9)
+    assert float(row["rmse_low"]) == pytest.approx(-0.0276755091, abs=1e-9)
+    assert float(row["a3_high"]) == pytest.approx(0.0276755091, abs=1e-9)
+    assert float(rows["d_dis_p"]["sq_rel_high"]) == pytest.approx(-0.03 + 0.0248413771, abs=1e-9)
+
+
+def test_unpaired_seeds_are_left_out_and_counted(tmp_path: Path) -> None:
+    """d has seeds 0, 1, 2 and d_dis 0, 1, 3: seeds 2 and 3 are unpaired. d_dis - d over seeds 0 and 1
+    is -0.01 and -0.03 in abs_rel: mean -0.02, sd 0.01·sqrt(2), half = t_{0.975,1} · 0.01 = 0.1270620."""
+    root = tmp_path / "runs"
+    for seed, offset in [(0, 0.0), (1, 0.02), (2, 0.5)]:
+        _write_run(root / f"d{seed}", "d", seed, _metrics(offset))
+    for seed, offset in [(0, -0.01), (1, -0.01), (3, -0.5)]:
+        _write_run(root / f"dis{seed}", "d_dis", seed, _metrics(offset))
+    assert main([str(root)]) == 0
+    paired = _md_tables((root / "ablation_table.md").read_text())[1]
+    assert paired["Ours D+DIS"][:2] == ["2 (unpaired: 2, 3)", "-0.0200 [-0.1471, 0.1071]"]
+    row = _paired_csv(root)["d_dis"]
+    assert (row["n_paired"], row["seeds"], row["unpaired_seeds"]) == ("2", "0;1", "2;3")
+    assert float(row["abs_rel_low"]) == pytest.approx(-0.02 - 0.127062047, abs=1e-8)
+
+
+def test_one_or_no_common_seed_reads_na(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """d_dis and d_dis_p only, so D+DIS is the reference; with a d_dis_p seed in common the difference is
+    known but its interval is not, and without one there is no difference at all."""
+    root = tmp_path / "runs"
+    _write_run(root / "a", "d_dis", 0, _metrics(0.0))
+    _write_run(root / "b", "d_dis", 1, _metrics(0.0))
+    _write_run(root / "c", "d_dis_p", 1, _metrics(-0.01))
+    assert main([str(root), "--format", "md"]) == 0
+    md = (root / "ablation_table.md").read_text()
+    assert "Paired difference to Ours D+DIS (same seeds, 95 % t-interval)" in md
+    row = _md_tables(md)[1]["UnDEMoN 2.0"]
+    assert row == ["1 (unpaired: 0)", *["-0.0100 [n/a]"] * 4, *["0.0100 [n/a]"] * 3]
+    assert "**" not in md.split("Paired difference")[1]
+    capsys.readouterr()
+
+    (root / "c" / "metrics.json").unlink()
+    _write_run(root / "d", "d_dis_p", 7, _metrics(-0.01))
+    assert main([str(root), "--format", "csv"]) == 0
+    table1 = capsys.readouterr().out
+    assert table1 == (root / "ablation_table.csv").read_text()  # stdout is Table 1's CSV alone
+    assert _md_tables((root / "ablation_table.md").read_text())  # untouched by --format csv
+    row = _paired_csv(root)["d_dis_p"]
+    assert (row["n_paired"], row["seeds"], row["unpaired_seeds"]) == ("0", "", "0;1;7")
+    assert all(row[f"{k}_{s}"] == "" for k in KEYS for s in ("diff", "low", "high"))
+    assert main([str(root), "--format", "md"]) == 0
+    assert _md_tables((root / "ablation_table.md").read_text())[1]["UnDEMoN 2.0"] == [
+        "0 (unpaired: 0, 1, 7)",
+        *["n/a"] * 7,
+    ]

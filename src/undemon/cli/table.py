@@ -15,10 +15,25 @@ the sample standard deviation (ddof = 1).
 One-seed rule: the spread of a single run is unknown, not zero, so such a cell reads ``mean ± n/a`` in
 markdown and has an empty ``*_std`` field in the CSV.
 
-The table goes to stdout and to ``ablation_table.md`` / ``ablation_table.csv`` in ``SWEEP_DIR`` (or
-``--out``). A malformed or incomplete ``metrics.json``, two runs with the same model and seed, or a
-folder without runs is an error that names the file; nothing is skipped silently: a Hydra job folder
-without ``metrics.json`` (a failed or unfinished job) is named in a warning on stderr.
+Paired differences: two rows' mean ± std overlap even when one model beats the other on every seed, so
+under Table 1 a second table compares each model row with the first model row F (normally "Ours D") seed
+by seed. Over the seeds both rows have, each metric's differences ``M - F`` give a mean and its two-sided
+95 % Student-t interval ``mean ± t_{0.975, n-1} · sd / sqrt(n)`` (sd with ddof = 1; the quantile is
+computed by :func:`t_quantile`). A cell reads ``-0.0123 [-0.0201, -0.0045]``, bold where the interval
+excludes 0 (a real difference at the 5 % level; negative is better for errors, positive for δ). The
+"Seeds paired" column counts the common seeds and names those only one row has, which are left out.
+One common seed gives ``mean [n/a]`` (unknown spread, never a zero-width interval), none gives ``n/a``.
+
+Outputs: the markdown (Table 1, then the paired table with its caption and legend) goes to stdout and to
+``ablation_table.md``; the CSV of Table 1 to ``ablation_table.csv``, and the paired table to its own
+``ablation_paired.csv`` (so each file is one CSV with one header): columns ``method, model,
+reference_model, n_paired, seeds, unpaired_seeds`` and ``<metric>_diff`` / ``_low`` / ``_high``, empty
+where unknown. With ``--format csv`` stdout is Table 1's CSV alone. Files go in ``SWEEP_DIR`` (or
+``--out``); the paired CSV is written only when there are two model rows to compare.
+
+A malformed or incomplete ``metrics.json``, two runs with the same model and seed, or a folder without
+runs is an error that names the file; nothing is skipped silently: a Hydra job folder without
+``metrics.json`` (a failed or unfinished job) is named in a warning on stderr.
 
 Metric names, labels and the markdown/CSV writers are :mod:`undemon.report`'s; this module needs only the
 standard library and omegaconf, so the CLI starts fast.
@@ -51,6 +66,7 @@ MODELS: Final[tuple[tuple[str, str], ...]] = (
 
 BASELINE_LABEL: Final[str] = "Train set mean"
 OUTPUT_STEM: Final[str] = "ablation_table"
+PAIRED_CSV: Final[str] = "ablation_paired.csv"
 
 
 # ----------------------------------------------------------------------------------------------- runs
@@ -331,6 +347,16 @@ def render_markdown(rows: Sequence[Row]) -> str:
     return markdown_table(header, body)
 
 
+def _csv_number(value: float | None) -> str:
+    """A CSV field: 10 significant digits, empty for an unknown value."""
+    return "" if value is None else f"{value:.10g}"
+
+
+def _csv_seeds(seeds: Sequence[int]) -> str:
+    """Seeds as one CSV field, ``0;1;2``."""
+    return ";".join(map(str, seeds))
+
+
 def render_csv(rows: Sequence[Row]) -> str:
     """One line per row: ``<metric>_mean`` / ``<metric>_std`` columns to 10 significant digits (std empty
     for a single run) and the distinct seeds as ``0;1;2``."""
@@ -348,14 +374,145 @@ def render_csv(rows: Sequence[Row]) -> str:
             row.model,
             row.supervision,
             row.n_runs,
-            ";".join(map(str, row.seeds)),
-            *(
-                v
-                for k in DEPTH_METRIC_NAMES
-                for v in (f"{row.mean[k]:.10g}", "" if row.std[k] is None else f"{row.std[k]:.10g}")
-            ),
+            _csv_seeds(row.seeds),
+            *(_csv_number(v) for k in DEPTH_METRIC_NAMES for v in (row.mean[k], row.std[k])),
         ]
         for row in rows
+    ]
+    return csv_text(header, body)
+
+
+# ---------------------------------------------------------------------------- paired differences
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A mean and its two-sided 95 % Student-t interval; ``low``/``high`` are ``None`` with one value."""
+
+    mean: float
+    low: float | None
+    high: float | None
+
+    @property
+    def excludes_zero(self) -> bool:
+        """Whether the interval lies wholly above or below 0: the difference is real at the 5 % level."""
+        return self.low is not None and self.high is not None and (self.low > 0.0 or self.high < 0.0)
+
+
+def t_interval(values: Sequence[float]) -> Interval:
+    """``mean ± t_{0.975, n-1} · sd / sqrt(n)`` of ``values`` (``sd`` with ddof = 1); one value has an
+    unknown spread, so its bounds are ``None``, never a zero-width interval."""
+    mean = statistics.fmean(values)
+    if len(values) < 2:
+        return Interval(mean, None, None)
+    half = t_quantile(0.975, len(values) - 1) * statistics.stdev(values) / math.sqrt(len(values))
+    return Interval(mean, mean - half, mean + half)
+
+
+@dataclass(frozen=True)
+class PairedRow:
+    """A model row minus the reference (first) model row, seed by seed, over the seeds both have.
+
+    ``diff`` is empty when the two rows share no seed; ``unpaired`` are the seeds only one row has.
+    """
+
+    label: str
+    model: str
+    reference_label: str
+    reference_model: str
+    seeds: tuple[int, ...]
+    unpaired: tuple[int, ...]
+    diff: dict[str, Interval]
+
+
+def paired_differences(runs: Sequence[Run]) -> list[PairedRow]:
+    """Per model row after the first (in the paper's order, among the models with runs): the per-seed
+    differences ``model - first`` of each ``test`` metric over their common seeds, as a :func:`t_interval`.
+
+    Pairing by seed cancels the part of the seed-to-seed variation both models share (a seed fixes, for
+    example, the batch order of both), which comparing the two rows' mean ± std would leave in.
+    """
+    by_model = {m: {r.seed: r.test for r in runs if r.model == m} for m, _ in MODELS}
+    present = [(m, row_label) for m, row_label in MODELS if by_model[m]]
+    if len(present) < 2:
+        return []
+    (ref_model, ref_label), *others = present
+    reference = by_model[ref_model]
+    rows = []
+    for model, row_label in others:
+        tests = by_model[model]
+        common = sorted(tests.keys() & reference.keys())
+        diff = (
+            {k: t_interval([tests[s][k] - reference[s][k] for s in common]) for k in DEPTH_METRIC_NAMES}
+            if common
+            else {}
+        )
+        unpaired = tuple(sorted(tests.keys() ^ reference.keys()))
+        rows.append(PairedRow(row_label, model, ref_label, ref_model, tuple(common), unpaired, diff))
+    return rows
+
+
+def format_interval(interval: Interval | None) -> str:
+    """``"-0.0123 [-0.0201, -0.0045]"``, bold when the interval excludes 0; ``"-0.0123 [n/a]"`` for one
+    paired seed, ``"n/a"`` for none."""
+    if interval is None:
+        return "n/a"
+    if interval.low is None or interval.high is None:
+        return f"{interval.mean:.4f} [n/a]"
+    cell = f"{interval.mean:.4f} [{interval.low:.4f}, {interval.high:.4f}]"
+    return f"**{cell}**" if interval.excludes_zero else cell
+
+
+def render_paired_markdown(paired: Sequence[PairedRow]) -> str:
+    """The caption, the paired-difference table and its legend; ``""`` without a model to compare."""
+    if not paired:
+        return ""
+    reference = paired[0].reference_label
+    header = ["Method", "Seeds paired", *(label(k) for k in DEPTH_METRIC_NAMES)]
+    body = []
+    for row in paired:
+        seeds = f"{len(row.seeds)}" + (
+            f" (unpaired: {', '.join(map(str, row.unpaired))})" if row.unpaired else ""
+        )
+        body.append([row.label, seeds, *(format_interval(row.diff.get(k)) for k in DEPTH_METRIC_NAMES)])
+    legend = (
+        f"Each cell: mean of the per-seed differences (row - {reference}) [95 % t-interval]; bold: the "
+        "interval excludes 0. Errors: lower is better, so negative favours the row; δ metrics: higher is "
+        "better. n/a: fewer than two paired seeds (no interval) or none (no difference)."
+    )
+    title = f"Paired difference to {reference} (same seeds, 95 % t-interval)"
+    return f"{title}\n\n{markdown_table(header, body)}\n{legend}\n"
+
+
+def _interval_fields(interval: Interval | None) -> tuple[float | None, float | None, float | None]:
+    """``(mean, low, high)``; all ``None`` without a paired seed."""
+    return (None, None, None) if interval is None else (interval.mean, interval.low, interval.high)
+
+
+def render_paired_csv(paired: Sequence[PairedRow]) -> str:
+    """One line per compared model: the paired and unpaired seeds as ``0;1;2``, then ``<metric>_diff``,
+    ``<metric>_low`` and ``<metric>_high`` to 10 significant digits (empty where unknown)."""
+    header = [
+        "method",
+        "model",
+        "reference_model",
+        "n_paired",
+        "seeds",
+        "unpaired_seeds",
+        *(f"{k}_{s}" for k in DEPTH_METRIC_NAMES for s in ("diff", "low", "high")),
+    ]
+
+    body = [
+        [
+            row.label,
+            row.model,
+            row.reference_model,
+            len(row.seeds),
+            _csv_seeds(row.seeds),
+            _csv_seeds(row.unpaired),
+            *(_csv_number(v) for k in DEPTH_METRIC_NAMES for v in _interval_fields(row.diff.get(k))),
+        ]
+        for row in paired
     ]
     return csv_text(header, body)
 
@@ -365,7 +522,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="undemon-table",
         description="Collect every run's metrics.json below SWEEP_DIR into the paper's Table 1 "
-        "(mean ± std over seeds).",
+        "(mean ± std over seeds), then each model's paired difference to the first model row over the "
+        "same seeds with its 95 % t-interval.",
         epilog="With a single seed the spread is unknown: cells read 'mean ± n/a' (empty *_std in the CSV).",
     )
     parser.add_argument(
@@ -380,7 +538,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     try:
-        rows = summarise(find_runs(args.sweep_dir))
+        runs = find_runs(args.sweep_dir)
     except UndemonError as exc:
         print(f"undemon-table: error: {exc}", file=sys.stderr)
         return 2
@@ -390,13 +548,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
     out_dir: Path = args.out if args.out is not None else args.sweep_dir
-    rendered = {"md": render_markdown(rows), "csv": render_csv(rows)}
+    rows, paired = summarise(runs), paired_differences(runs)
+    paired_md = render_paired_markdown(paired)
+    # Per format, its files in order; stdout gets the first file, so it is a single valid CSV for csv.
+    files = {
+        "md": {f"{OUTPUT_STEM}.md": render_markdown(rows) + (f"\n{paired_md}" if paired_md else "")},
+        "csv": {f"{OUTPUT_STEM}.csv": render_csv(rows)}
+        | ({PAIRED_CSV: render_paired_csv(paired)} if paired else {}),
+    }
     formats = ("md", "csv") if args.format == "both" else (args.format,)
-    print(rendered[formats[0]], end="")
+    print(next(iter(files[formats[0]].values())), end="")
     for fmt in formats:
-        target = out_dir / f"{OUTPUT_STEM}.{fmt}"
-        atomic_write_text(target, rendered[fmt])
-        print(f"wrote {target}", file=sys.stderr)
+        for name, text in files[fmt].items():
+            atomic_write_text(out_dir / name, text)
+            print(f"wrote {out_dir / name}", file=sys.stderr)
     return 0
 
 
