@@ -14,6 +14,7 @@ from hydra import compose, initialize
 from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import ConfigCompositionException
 from model_configs import model_dict
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from train_cli import REPO_ROOT, run, train_cmd
 
 from undemon.config import DataConfig, to_dataclass
@@ -28,6 +29,33 @@ def _env() -> dict[str, str]:
     """The environment of a run whose ``_target_`` names a class of tests/extending (``extending.*``)."""
     path = os.pathsep.join(p for p in (str(TESTS), os.environ.get("PYTHONPATH")) if p)
     return {**os.environ, "PYTHONPATH": path}
+
+
+# ------------------------------------------------------------------------------------- a loss term
+#: The line of docs/extending.md: the term's module is importable (PYTHONPATH), the config names it.
+TERM = "+model.loss.terms.Lmin={_target_: extending.loss_terms.MinimumReprojection, weight: 0.5}"
+TERMS = ("L1ap", "L2ap", "L3ap", "Lds", "Llr", "Lmin")
+
+
+def test_a_loss_term_of_ones_own_trains_is_logged_and_summed(tiny_dataset: Path, tmp_path: Path) -> None:
+    """A term defined under tests/ (``extending.loss_terms``), added by config: it trains, appears as
+    ``train/<its name>`` in the run's event file, and ``train/total`` is the sum of the listed terms."""
+    run_dir = tmp_path / "run"
+    overrides = ("model=d_dis_p", TERM, f"data.root={tiny_dataset}", f"hydra.run.dir={run_dir}")
+    steps = (
+        "trainer.max_steps=3",
+        "trainer.val_check_interval=3",
+        "trainer.log_every_n_steps=1",
+        "test=false",
+    )
+    status, out = run(train_cmd(*overrides, *steps), tmp_path / "train.log", env=_env())
+    assert status == 0, out[-3000:]
+    acc = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"scalars": 0})
+    acc.Reload()
+    values = {tag: {e.step: e.value for e in acc.Scalars(f"train/{tag}")} for tag in (*TERMS, "total")}
+    assert len(values["Lmin"]) == 3 and all(v > 0 for v in values["Lmin"].values())
+    for step, total in values["total"].items():
+        assert total == pytest.approx(sum(values[t][step] for t in TERMS), rel=1e-5), step
 
 
 # --------------------------------------------------------------------------------------- a dataset
