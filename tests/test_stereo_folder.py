@@ -18,7 +18,7 @@ from oracles import ORACLE, DisparityOracle
 from PIL import Image
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from undemon.config import EvalRuntimeConfig, StereoFolderConfig
+from undemon.config import EvalRuntimeConfig, SemiglobalConfig, StereoFolderConfig
 from undemon.data.stereo_folder import StereoFolderDataset, read_disparity, read_pfm, write_pfm
 from undemon.errors import ConfigError, DataError
 from undemon.eval.runner import evaluate, run_from_config
@@ -215,7 +215,9 @@ def test_gt_fed_back_through_the_stereo_folder_evaluation(tmp_path: Path) -> Non
     truth = [gt, (gt * 2).astype(np.uint8).astype(np.float32)]
     oracle = DisparityOracle(torch.stack([torch.from_numpy(t) / NATIVE[1] for t in truth]))
     out = tmp_path / "out"
-    settings, runtime = StereoFolderConfig(), EvalRuntimeConfig(backend=ORACLE)
+    # DispNet's disparity alone: the pipeline from the network's output to the metrics.
+    settings = StereoFolderConfig(semiglobal=SemiglobalConfig(enabled=False))
+    runtime = EvalRuntimeConfig(backend=ORACLE)
     report = evaluate(oracle, root, None, settings, out, size=NATIVE, runtime=runtime)
     assert report["metrics"]["epe"] == pytest.approx(0.0, abs=1e-5)
     assert report["metrics"]["bad1"] == 0.0 and report["metrics"]["d1_all"] == 0.0
@@ -233,7 +235,7 @@ def test_gt_fed_back_through_the_stereo_folder_evaluation(tmp_path: Path) -> Non
     }
     table = (out / "metrics.md").read_text()
     assert "2 pairs of" in table and "bad-3px (%)" in table and "EPE (px)" in table
-    assert "(GT disp/ in px at native size, no crop, no scaling)" in table.splitlines()[0]
+    assert "(GT disp/ in px at native size, DispNet alone, no crop, no scaling)" in table.splitlines()[0]
     assert "Published rows: none for this protocol." in table
 
     # A prediction 4 px too large everywhere: every valid pixel is bad-3, and D1-bad (GT < 80 px).
@@ -343,3 +345,33 @@ def test_readme_lines_train_and_evaluate_a_stereo_folder(tmp_path: Path) -> None
     assert report["protocol"] == "stereo_folder" and report["counts"]["num_images"] == 3
     assert set(report["metrics"]) == {"epe", "bad1", "bad2", "bad3", "d1_all"}
     assert "bad-3px (%)" in done.stdout
+
+
+def test_the_semi_global_matching_of_a_pair_recovers_its_disparity(tmp_path: Path) -> None:
+    """``eval=stereo_folder``'s default: the pair is matched itself; a useless network (a constant) only
+    fills what no view sees. A textured fronto-parallel pair at 6 px comes out at 6 px."""
+    h, w, shift = 48, 80, 6
+    rng = np.random.default_rng(1)
+    coarse = rng.random((h // 4 + 1, (w + shift) // 4 + 1, 3))
+    scene = np.asarray(
+        Image.fromarray((coarse * 255).astype(np.uint8)).resize((w + shift, h), Image.BILINEAR), np.float32
+    )
+    scene = np.clip(0.7 * scene + 0.3 * rng.integers(0, 256, scene.shape), 0, 255).astype(np.uint8)
+    root = tmp_path / "rig"
+    for side, view in (("left", scene[:, :w]), ("right", scene[:, shift:])):
+        (root / side).mkdir(parents=True)
+        Image.fromarray(view).save(root / side / "a.png")
+    (root / "disp").mkdir()
+    np.save(root / "disp" / "a.npy", np.full((h, w), float(shift), np.float32))
+    (root / "calib.yaml").write_text("focal: 50.0\nbaseline: 0.1\n")
+    constant = DisparityOracle(torch.full((1, h, w), 0.01))
+    settings = StereoFolderConfig(semiglobal=SemiglobalConfig(scale=1.0, max_disp=0.2))
+    runtime = EvalRuntimeConfig(backend=ORACLE)
+    report = evaluate(constant, root, None, settings, tmp_path / "out", size=(h, w), runtime=runtime)
+    assert report["metrics"]["epe"] < 0.2 and report["metrics"]["bad1"] < 2.0, report["metrics"]
+    assert "semi-global matching at 1x native size" in (tmp_path / "out" / "metrics.md").read_text()
+    # DispNet's constant alone is 5.2 px off everywhere.
+    alone = StereoFolderConfig(semiglobal=SemiglobalConfig(enabled=False))
+    constant = DisparityOracle(torch.full((1, h, w), 0.01))
+    report = evaluate(constant, root, None, alone, tmp_path / "alone", size=(h, w), runtime=runtime)
+    assert report["metrics"]["epe"] == pytest.approx(shift - 0.01 * w, abs=1e-4)

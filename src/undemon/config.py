@@ -466,10 +466,48 @@ class KittiStereoConfig(DispNetProtocolConfig):
 
 
 @dataclass
+class SemiglobalConfig:
+    """Semi-global matching of each pair over the appearance error (:mod:`undemon.semiglobal`), DispNet's
+    disparity filling what neither view sees."""
+
+    #: Match the pair (True) or score DispNet's disparity alone (False).
+    enabled: bool = True
+    #: Size the pair is matched at, as a fraction of its native size (the cost grows with its cube).
+    scale: float = 0.5
+    #: Largest candidate disparity, a fraction of the width (DispNet's output range).
+    max_disp: float = 0.3
+    #: Side of the box the per-pixel appearance error is averaged over (odd).
+    window: int = 5
+    #: SGM penalties, in appearance-error units: a ±1 px step between neighbours, a larger jump.
+    p1: float = 0.05
+    p2: float = 0.4
+    #: Left-right check: the views' disparities agree within this many pixels (at the matching size).
+    tolerance: float = 1.0
+
+    def validate(self, prefix: str) -> None:
+        if not 0.0 < self.scale <= 1.0:
+            raise ConfigError(f"{prefix}.scale", f"a fraction of the native size in (0, 1], got {self.scale}")
+        if not 0.0 < self.max_disp <= 1.0:
+            raise ConfigError(f"{prefix}.max_disp", f"a fraction of the width in (0, 1], got {self.max_disp}")
+        if self.window < 1 or self.window % 2 == 0:
+            raise ConfigError(f"{prefix}.window", f"an odd number of pixels >= 1, got {self.window}")
+        if not 0.0 <= self.p1 <= self.p2:
+            raise ConfigError(f"{prefix}.p2", f"need 0 <= p1 <= p2, got p1={self.p1}, p2={self.p2}")
+        if self.tolerance < 0:
+            raise ConfigError(f"{prefix}.tolerance", f"pixels >= 0, got {self.tolerance}")
+
+
+@dataclass
 class StereoFolderConfig(DispNetProtocolConfig):
-    """``eval=stereo_folder``: a stereo folder's ``disp/`` in pixels at its native size (EPE, bad-k, D1)."""
+    """``eval=stereo_folder``: a stereo folder's ``disp/`` in pixels at its native size (EPE, bad-k, D1),
+    by default of the semi-global matching of each pair seeded with DispNet's disparity (``semiglobal``)."""
 
     protocol: str = "stereo_folder"
+    semiglobal: SemiglobalConfig = field(default_factory=SemiglobalConfig)
+
+    def validate(self, prefix: str = "eval") -> None:
+        super().validate(prefix)
+        self.semiglobal.validate(f"{prefix}.semiglobal")
 
 
 @dataclass

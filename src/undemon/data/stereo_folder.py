@@ -370,6 +370,23 @@ class StereoFolderDataset(StereoDataset):
             sample["gt_disp"] = self._gt_disp(t, native)
         return sample
 
+    def pair(self, index: int, scale: float = 1.0) -> tuple[Tensor, Tensor]:
+        """The left and right views ``3,h,w`` of sample ``index`` at ``scale`` of their native size (not
+        the network's), e.g. for matching the pair itself."""
+        t = self.targets[index]
+        native = read_image_size(self.root / "left" / self.frames[t])
+        size = (max(1, round(native[0] * scale)), max(1, round(native[1] * scale)))
+        views = []
+        for side in ("left", "right"):
+            path = self.root / side / self.frames[t]
+            img = read_image(path)
+            if (img.height, img.width) != native:
+                raise DataError(
+                    path, f"image is {img.height}x{img.width} (HxW), expected {native[0]}x{native[1]}"
+                )
+            views.append(image_to_tensor(img, size))
+        return views[0], views[1]
+
     def camera(self, index: int) -> tuple[np.ndarray, tuple[int, int], float]:
         """``(K at network resolution (3,3), native (H, W), baseline)`` of sample ``index``."""
         native = read_image_size(self.root / "left" / self.frames[self.targets[index]])

@@ -1,20 +1,25 @@
 """``eval=stereo_folder``: your own rig (:mod:`undemon.data.stereo_folder` with ``disp/``), ground-truth
 disparity in pixels at its native size -> EPE, bad-1/2/3 px and D1
 (:class:`~undemon.eval.stereo.DisparityMetrics`); without a split, every pair with a ``disp/`` file.
+
+Each pair has both views here, so by default (``eval.semiglobal.enabled``) the scored disparity is the
+pair's semi-global matching over the appearance error (:mod:`undemon.semiglobal`), DispNet's disparity
+filling what no consistent neighbour covers; ``eval.semiglobal.enabled=false`` scores DispNet alone.
 """
 
 from __future__ import annotations
 
 import time
 
-from torch import nn
+from torch import Tensor, nn
 
-from undemon.config import StereoFolderConfig
+from undemon.config import LossConfig, StereoFolderConfig
 from undemon.data.stereo_folder import StereoFolderDataset
 from undemon.eval.metrics import flip_text
 from undemon.eval.protocol import Job, Protocol, Result, csv_writer, disparity_result, model_pass, numbers
 from undemon.eval.stereo import DisparityMetrics
 from undemon.report import DISPARITY_METRIC_NAMES
+from undemon.semiglobal import semiglobal_disparity
 
 
 def run(dispnet: nn.Module, job: Job) -> Result:
@@ -22,10 +27,14 @@ def run(dispnet: nn.Module, job: Job) -> Result:
         job.root, *job.size, split_file=job.split_file, with_gt=True, **job.dataset_options
     )
     raw, processed, extras = model_pass(dispnet, dataset, job)
+    disps = list(processed if processed is not None else raw)
+    if job.settings.semiglobal.enabled:
+        started = time.perf_counter()
+        disps = [_match(dataset, i, disp, job.settings) for i, disp in enumerate(disps)]
+        job.timing["semiglobal"] = time.perf_counter() - started
 
     started = time.perf_counter()
     metric = DisparityMetrics(keep_per_image=True)
-    disps = processed if processed is not None else raw
     for i, (disp, extra) in enumerate(zip(disps, extras, strict=True)):
         metric.update([disp], [extra["gt_disp"]], index=[i])
     metrics = numbers(metric.compute())
@@ -45,8 +54,34 @@ def run(dispnet: nn.Module, job: Job) -> Result:
     )
 
 
+def _match(dataset: StereoFolderDataset, index: int, disp: Tensor, settings: StereoFolderConfig) -> Tensor:
+    """Pair ``index``'s semi-global disparity (fraction of the width) with DispNet's ``disp`` as the fill,
+    the appearance error with the paper's settings (the schema defaults of ``model.loss``)."""
+    sg, loss = settings.semiglobal, LossConfig()
+    left, right = dataset.pair(index, sg.scale)
+    return semiglobal_disparity(
+        left[None],
+        right[None],
+        disp,
+        sg.max_disp,
+        window=sg.window,
+        p1=sg.p1,
+        p2=sg.p2,
+        tolerance=sg.tolerance,
+        alpha=loss.alpha,
+        charb_alpha=loss.charb_alpha,
+        charb_eps=loss.charb_eps,
+    )
+
+
 def describe(settings: StereoFolderConfig) -> str:
-    return f"GT disp/ in px at native size, no crop, no scaling{flip_text(settings.post_process)}"
+    sg = settings.semiglobal
+    method = (
+        f"semi-global matching at {sg.scale:g}x native size seeded with DispNet"
+        if sg.enabled
+        else "DispNet alone"
+    )
+    return f"GT disp/ in px at native size, {method}, no crop, no scaling{flip_text(settings.post_process)}"
 
 
 STEREO_FOLDER = Protocol(
