@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 
+from undemon.config import SemiglobalConfig
 from undemon.semiglobal import (
     aggregate,
     background_fill,
@@ -12,6 +13,9 @@ from undemon.semiglobal import (
     semiglobal_disparity,
     winner,
 )
+from undemon.terms import Photometric
+
+PHOTOMETRIC = Photometric(0.85, 0.45, 1e-3)
 
 
 def texture(h: int, w: int, seed: int = 0) -> torch.Tensor:
@@ -30,7 +34,7 @@ def shifted_pair(h: int, w: int, shift: int) -> tuple[torch.Tensor, torch.Tensor
 
 def test_cost_volume_is_lowest_at_the_true_disparity() -> None:
     left, right = shifted_pair(24, 40, 5)
-    cost = cost_volume(left, right, 9)
+    cost = cost_volume(left, right, 9, 5, PHOTOMETRIC)
     assert cost.shape == (9, 24, 40)
     # Where the match is inside the right image (x >= 5), disparity 5 wins.
     assert (cost[:, 2:-2, 7:-2].argmin(dim=0) == 5).all()
@@ -72,7 +76,8 @@ def test_background_fill_takes_the_farther_nearest_neighbour() -> None:
 def test_a_shifted_pair_is_matched_to_the_pixel_with_the_strip_filled() -> None:
     h, w, shift = 32, 64, 6
     left, right = shifted_pair(h, w, shift)
-    disp = semiglobal_disparity(left, right, torch.full((4, 4), 0.2), max_disp=12 / w)
+    settings = SemiglobalConfig(max_disp=12 / w)
+    disp = semiglobal_disparity(left, right, torch.full((4, 4), 0.2), settings, PHOTOMETRIC)
     assert disp.shape == (h, w)
     error = (disp * w - shift).abs()
     # Where the match is inside the right image, within 0.1 px; the out-of-view strip (x < shift), filled

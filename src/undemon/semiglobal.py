@@ -23,8 +23,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from undemon.config import SemiglobalConfig
 from undemon.geometry import warp_horizontal
-from undemon.losses import appearance_maps
+from undemon.terms import Photometric
 
 __all__ = ["aggregate", "background_fill", "consistent", "cost_volume", "semiglobal_disparity", "winner"]
 
@@ -33,13 +34,7 @@ _CHUNK = 16
 
 
 def cost_volume(
-    left: Tensor,
-    right: Tensor,
-    num_disparities: int,
-    window: int = 5,
-    alpha: float = 0.85,
-    charb_alpha: float = 0.45,
-    charb_eps: float = 1e-3,
+    left: Tensor, right: Tensor, num_disparities: int, window: int, photometric: Photometric
 ) -> Tensor:
     """Appearance error of the left view against the right shifted by each integer disparity.
 
@@ -47,7 +42,7 @@ def cost_volume(
         left, right: ``1,3,H,W`` rectified views in [0, 1].
         num_disparities: candidates ``0 … num_disparities - 1`` px.
         window: side of the box the per-pixel error is averaged over (odd; 1: none).
-        alpha, charb_alpha, charb_eps: the appearance error's settings (``model.loss``).
+        photometric: the appearance error (its settings are ``model.loss``'s).
 
     Returns:
         ``D,H,W``: entry ``[d, y, x]`` = error of left pixel ``(x, y)`` against right pixel ``(x - d, y)``
@@ -60,7 +55,7 @@ def cost_volume(
         n = len(shifts)
         shift = (-shifts / w).view(n, 1, 1, 1).expand(n, 1, h, w)
         estimate = warp_horizontal(right.expand(n, -1, -1, -1), shift)
-        ssim, l1 = appearance_maps(left.expand(n, -1, -1, -1), estimate, alpha, charb_alpha, charb_eps)
+        ssim, l1 = photometric.appearance(left.expand(n, -1, -1, -1), estimate)
         error = ssim.value + l1.value
         if window > 1:
             error = F.avg_pool2d(F.pad(error, (window // 2,) * 4, mode="replicate"), window, stride=1)
@@ -130,17 +125,7 @@ def background_fill(disp: Tensor, valid: Tensor, fallback: Tensor) -> Tensor:
 
 @torch.no_grad()
 def semiglobal_disparity(
-    left: Tensor,
-    right: Tensor,
-    fallback: Tensor,
-    max_disp: float,
-    window: int = 5,
-    p1: float = 0.05,
-    p2: float = 0.4,
-    tolerance: float = 1.0,
-    alpha: float = 0.85,
-    charb_alpha: float = 0.45,
-    charb_eps: float = 1e-3,
+    left: Tensor, right: Tensor, fallback: Tensor, settings: SemiglobalConfig, photometric: Photometric
 ) -> Tensor:
     """The left view's disparity of a rectified pair by semi-global matching (module docstring).
 
@@ -148,25 +133,24 @@ def semiglobal_disparity(
         left, right: ``1,3,H,W`` views in [0, 1] at the size to match at.
         fallback: ``h,w`` disparity (fraction of the width, any size; e.g. DispNet's) for the pixels no
             consistent neighbour covers.
-        max_disp: largest candidate as a fraction of the width (DispNet's output range).
-        window, p1, p2, tolerance: see :func:`cost_volume`, :func:`aggregate`, :func:`consistent`.
-        alpha, charb_alpha, charb_eps: the appearance error's settings (``model.loss``).
+        settings: the candidate range, window, penalties and left-right tolerance (``eval.semiglobal``;
+            its ``scale`` is the caller's).
+        photometric: the appearance error.
 
     Returns:
         ``H,W`` left disparity as a fraction of the width.
     """
     h, w = left.shape[-2:]
-    num = max(2, round(max_disp * w) + 1)
+    num = max(2, round(settings.max_disp * w) + 1)
 
     def match(target: Tensor, source: Tensor) -> Tensor:
-        return winner(
-            aggregate(cost_volume(target, source, num, window, alpha, charb_alpha, charb_eps), p1, p2)
-        )
+        cost = cost_volume(target, source, num, settings.window, photometric)
+        return winner(aggregate(cost, settings.p1, settings.p2))
 
     disp_left = match(left, right)
     # The right view's disparity is the left disparity of the mirrored pair (right mirrored on the left).
     disp_right = match(right.flip(-1), left.flip(-1)).flip(-1)
-    valid = consistent(disp_left, disp_right, tolerance)
+    valid = consistent(disp_left, disp_right, settings.tolerance)
     resized = F.interpolate(
         fallback[None, None].to(left.dtype), size=(h, w), mode="bilinear", align_corners=False
     )

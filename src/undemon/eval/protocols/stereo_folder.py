@@ -20,6 +20,7 @@ from undemon.eval.protocol import Job, Protocol, Result, csv_writer, disparity_r
 from undemon.eval.stereo import DisparityMetrics
 from undemon.report import DISPARITY_METRIC_NAMES
 from undemon.semiglobal import semiglobal_disparity
+from undemon.terms import Photometric
 
 
 def run(dispnet: nn.Module, job: Job) -> Result:
@@ -57,21 +58,10 @@ def run(dispnet: nn.Module, job: Job) -> Result:
 def _match(dataset: StereoFolderDataset, index: int, disp: Tensor, settings: StereoFolderConfig) -> Tensor:
     """Pair ``index``'s semi-global disparity (fraction of the width) with DispNet's ``disp`` as the fill,
     the appearance error with the paper's settings (the schema defaults of ``model.loss``)."""
-    sg, loss = settings.semiglobal, LossConfig()
-    left, right = dataset.pair(index, sg.scale)
-    return semiglobal_disparity(
-        left[None],
-        right[None],
-        disp,
-        sg.max_disp,
-        window=sg.window,
-        p1=sg.p1,
-        p2=sg.p2,
-        tolerance=sg.tolerance,
-        alpha=loss.alpha,
-        charb_alpha=loss.charb_alpha,
-        charb_eps=loss.charb_eps,
-    )
+    loss = LossConfig()
+    left, right = dataset.pair(index, settings.semiglobal.scale)
+    photometric = Photometric(loss.alpha, loss.charb_alpha, loss.charb_eps)
+    return semiglobal_disparity(left[None], right[None], disp, settings.semiglobal, photometric)
 
 
 def describe(settings: StereoFolderConfig) -> str:
