@@ -13,8 +13,9 @@ class DISNet(EncoderDecoder):
     The paper: DISNet "is also similar to the DispNet except the output layers", which "have 3-channels
     for R, G, B" and "no activation functions". So the layers are those of :class:`DispNet`, except
     conv1 takes 4 channels and the upsampled coarser prediction concatenated into iconv3 / iconv2 / iconv1
-    now has 3 channels (inputs 64+64+3, 32+32+3, 16+3). 8,007,756 parameters; weights Xavier-uniform,
-    biases zero.
+    now has 3 channels (inputs 64+64+3, 32+32+3, 16+3). 8,007,756 parameters; weights as DispNet's (He
+    before ReLUs, Xavier in the heads), biases zero; the input is not normalised (its 4th channel is a
+    disparity, not an image).
 
     ``forward(x: B,4,H,W)`` takes the source image (channels 0-2, in [0, 1]) concatenated with the
     disparity that maps it to the other view (channel 3, fraction of width, e.g. ``d_r`` for a left

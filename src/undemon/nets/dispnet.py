@@ -34,7 +34,8 @@ class DispNet(EncoderDecoder):
     - *output range*: exactly ``max_disp·sigmoid`` without v1's additive 1e-5 floor; the open interval
       ``(0, max_disp)`` already keeps depth finite.
 
-    Weights are Xavier-uniform, biases zero (:func:`undemon.nets.layers.init_weights`).
+    The image enters centred (:func:`undemon.nets.layers.normalize_image`); weights are He-normal before
+    ReLUs and Xavier-uniform in the heads, biases zero (:func:`undemon.nets.layers.init_weights`).
 
     Args:
         max_disp: upper bound of the disparity, as a fraction of the width (the paper's 30 %).
@@ -47,7 +48,9 @@ class DispNet(EncoderDecoder):
     """
 
     def __init__(self, max_disp: float = 0.3, init_disp: float | None = None) -> None:
-        super().__init__(in_channels=3, out_channels=2, output_activation=ScaledSigmoid(max_disp))
+        super().__init__(
+            in_channels=3, out_channels=2, output_activation=ScaledSigmoid(max_disp), normalize_input=True
+        )
         self.max_disp = float(max_disp)
         if init_disp is not None:
             self._init_output_bias(init_disp)

@@ -13,6 +13,11 @@ from torch import Tensor, nn
 
 #: Total downsampling of the encoder (conv1…conv5 are five stride-2 layers): H and W must be multiples.
 SIZE_MULTIPLE = 32
+#: Images in [0, 1] enter DispNet and PoseNet as ``(x - IMAGE_MEAN) / IMAGE_STD`` (monodepth2's ImageNet
+#: statistics): centred inputs, so the first layer's ReLUs see the image's structure rather than its mean
+#: brightness (docs/results.md §8, why training from some seeds collapsed).
+IMAGE_MEAN = 0.45
+IMAGE_STD = 0.225
 
 
 def conv_relu(in_channels: int, out_channels: int, kernel_size: int, stride: int) -> nn.Sequential:
@@ -71,17 +76,38 @@ def check_image_input(x: Tensor, channels: int, multiple: int, net: str) -> None
         )
 
 
-def init_weights(module: nn.Module) -> None:
-    """Xavier-uniform weights and zero biases for every (transposed) convolution and linear layer.
+def normalize_image(x: Tensor) -> Tensor:
+    """``(x - IMAGE_MEAN) / IMAGE_STD`` for images in [0, 1]. Shapes: any -> same."""
+    return (x - IMAGE_MEAN) * (1.0 / IMAGE_STD)
 
-    Xavier (Glorot) is the TF-slim default that the SfMLearner / monodepth / UnDEMoN v1 lineage trained
-    with; it keeps the sigmoid output layers away from saturation at the start of training.
+
+def init_weights(module: nn.Module) -> None:
+    """He (Kaiming) normal weights for the layers a ReLU follows, Xavier-uniform for the others (the
+    prediction heads), zero biases.
+
+    He initialisation keeps the activations' variance through a ReLU network; with Xavier, the TF-slim
+    default of the SfMLearner / monodepth / UnDEMoN v1 lineage, it halves per layer and DispNet's encoder
+    output starts ~100x weaker than its input, nearly independent of the image (docs/results.md §8).
+    Xavier on the heads keeps the sigmoid outputs away from saturation at the start of training.
     """
+    activated = {
+        id(block[0])
+        for block in module.modules()
+        if isinstance(block, nn.Sequential) and _ends_in_relu(block)
+    }
     for layer in module.modules():
         if isinstance(layer, (nn.Conv2d, nn.ConvTranspose2d, nn.Linear)):
-            nn.init.xavier_uniform_(layer.weight)
+            if id(layer) in activated:
+                nn.init.kaiming_normal_(layer.weight, nonlinearity="relu")
+            else:
+                nn.init.xavier_uniform_(layer.weight)
             if layer.bias is not None:
                 nn.init.zeros_(layer.bias)
+
+
+def _ends_in_relu(block: nn.Sequential) -> bool:
+    """A ``(layer, ReLU)`` pair as `conv_relu`, `upconv_relu` and PoseNet's FC build them."""
+    return len(block) == 2 and isinstance(block[1], nn.ReLU)
 
 
 class ScaledSigmoid(nn.Module):
@@ -126,14 +152,18 @@ class EncoderDecoder(nn.Module):
         in_channels: channels of the input image tensor.
         out_channels: channels of every prediction.
         output_activation: applied to each head's output (e.g. :class:`ScaledSigmoid` or ``nn.Identity``).
+        normalize_input: feed the input through `normalize_image` first (an image input in [0, 1]).
 
     ``forward(x: B,in_channels,H,W)`` with ``H, W`` multiples of 32 returns
     ``(pred1: B,C,H,W, pred2: B,C,H/2,W/2, pred3: B,C,H/4,W/4, pred4: B,C,H/8,W/8)``, finest first.
     """
 
-    def __init__(self, in_channels: int, out_channels: int, output_activation: nn.Module) -> None:
+    def __init__(
+        self, in_channels: int, out_channels: int, output_activation: nn.Module, normalize_input: bool = False
+    ) -> None:
         super().__init__()
         self.in_channels = in_channels
+        self.normalize_input = normalize_input
         self.out_channels = out_channels
         # Attributes rather than globals, so that torch.jit.script can read them in forward.
         self.net_name = type(self).__name__
@@ -174,6 +204,8 @@ class EncoderDecoder(nn.Module):
     def forward(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``B,in_channels,H,W`` -> 4 predictions ``B,out_channels,H/2^s,W/2^s``, s = 0…3."""
         check_image_input(x, self.in_channels, self.size_multiple, self.net_name)
+        if self.normalize_input:
+            x = normalize_image(x)
         skip1 = self.conv1b(self.conv1(x))  # B,32,H/2,W/2
         skip2 = self.conv2b(self.conv2(skip1))  # B,64,H/4,W/4
         skip3 = self.conv3b(self.conv3(skip2))  # B,128,H/8,W/8

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from undemon.nets.layers import SIZE_MULTIPLE, check_image_input, conv_relu, init_weights
+from undemon.nets.layers import SIZE_MULTIPLE, check_image_input, conv_relu, init_weights, normalize_image
 
 #: (out_channels, kernel) of conv1…conv7 in the paper's PoseNet table; all stride 2, ReLU.
 POSE_CONVS: tuple[tuple[int, int], ...] = (
@@ -51,8 +51,10 @@ class PoseNet(nn.Module):
     arithmetic (:func:`encoder_output_size`); it equals the table's ``H/128·W/128·512`` when ``H, W`` are
     multiples of 128, e.g. 4096 at 256x512 (4,281,484 parameters with ``n = 3``).
 
-    Raw head outputs are multiplied by ``pose_scale`` (UnDEMoN v1 / SfMLearner: 0.1): with Xavier
-    initialisation the raw outputs are O(1), i.e. metres and radians far larger than inter-frame motion
+    The snippet enters centred (:func:`~undemon.nets.layers.normalize_image`); weights are He-normal
+    before ReLUs, Xavier-uniform in ``t`` and ``r`` (:func:`~undemon.nets.layers.init_weights`). Raw head
+    outputs are multiplied by ``pose_scale`` (UnDEMoN v1 / SfMLearner: 0.1): initialised so, the raw
+    outputs are O(1), i.e. metres and radians far larger than inter-frame motion
     (≈ 1 m, ≈ 0.01 rad); the scale starts training near the identity motion, where the inverse warp gives
     a meaningful photometric gradient. ReLU follows every layer except ``t`` and ``r``.
 
@@ -98,7 +100,7 @@ class PoseNet(nn.Module):
                 f"PoseNet was built for {self.height}x{self.width} inputs (its FC size depends on it), "
                 f"got {x.shape[2]}x{x.shape[3]}"
             )
-        features = self.fc(torch.flatten(self.encoder(x), start_dim=1))  # B,512
+        features = self.fc(torch.flatten(self.encoder(normalize_image(x)), start_dim=1))  # B,512
         translation = torch.unflatten(self.t(features), 1, (self.num_sources, 3))  # B,n-1,3
         rotation = torch.unflatten(self.r(features), 1, (self.num_sources, 3))  # B,n-1,3
         return self.pose_scale * torch.cat((translation, rotation), dim=2)
