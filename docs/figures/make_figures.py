@@ -139,14 +139,18 @@ def _nice_step(span: float, ticks: int = 5) -> float:
     return next(m * power for m in (1, 2, 5, 10) if m * power >= raw)
 
 
-def curves_png(
-    curves: dict[str, list[tuple[int, float]]], out: Path, size: tuple[int, int] = (760, 420)
-) -> None:
+#: One drawn series: legend label, RGB colour, (step, value) points, "line" or "dot".
+Series = tuple[str, tuple[int, int, int], list[tuple[int, float]], str]
+
+
+def plot_png(series: list[Series], out: Path, title: str, size: tuple[int, int] = (760, 420)) -> None:
+    """Draw ``series`` against the optimizer step (a line through the points, or a ring at each) into a
+    PNG with ticks, a light grid and the legend on the right."""
     width, height = size
     left, right, top, bottom = 70, 190, 34, 46
     x0, y0, x1, y1 = left, top, width - right, height - bottom
-    steps = [s for points in curves.values() for s, _ in points]
-    values = [v for points in curves.values() for _, v in points]
+    steps = [s for _, _, points, _ in series for s, _ in points]
+    values = [v for _, _, points, _ in series for _, v in points]
     s_lo = 0
     s_hi = math.ceil(max(steps) / _nice_step(max(steps))) * _nice_step(max(steps))  # end on a tick
     v_lo, v_hi = min(values), max(values)
@@ -180,30 +184,32 @@ def curves_png(
         draw.text((x0 - 10 - 6 * len(label), y - 5), label, fill="black")
         v += tick
     draw.text(((x0 + x1) / 2 - 40, y1 + 26), "optimizer step", fill="black")
-    draw.text((x0, 12), "reconstruction loss: finest-scale appearance loss, both views", fill="black")
+    draw.text((x0, 12), title, fill="black")
 
-    legend = []
-    for name, colour in CURVE_COLOURS.items():
-        train = curves.get(f"train/{name}")
-        if train:
-            pts = [px(s, v) for s, v in train]
-            draw.line(pts, fill=colour, width=2)
-            legend.append((f"train {CURVE_LABELS[name]}", colour, "line"))
-        val = curves.get(f"val/{name}")
-        if val:
-            for s, v in val:
-                x, y = px(s, v)
-                draw.ellipse((x - 4, y - 4, x + 4, y + 4), outline=colour, width=2)
-            legend.append((f"val {CURVE_LABELS[name]}", colour, "dot"))
-    for row, (label, colour, kind) in enumerate(legend):
-        ly = y0 + 6 + 16 * row
-        lx = x1 + 12
+    for row, (label, colour, points, kind) in enumerate(series):
+        if kind == "line":
+            if len(points) > 1:
+                draw.line([px(s, v) for s, v in points], fill=colour, width=2)
+        for s, v in points if kind == "dot" else ():
+            x, y = px(s, v)
+            draw.ellipse((x - 4, y - 4, x + 4, y + 4), outline=colour, width=2)
+        ly, lx = y0 + 6 + 16 * row, x1 + 12
         if kind == "line":
             draw.line((lx, ly + 6, lx + 22, ly + 6), fill=colour, width=2)
         else:
             draw.ellipse((lx + 7, ly + 2, lx + 15, ly + 10), outline=colour, width=2)
         draw.text((lx + 28, ly), label, fill="black")
     save_png(out, torch.from_numpy(np.asarray(image).copy()).permute(2, 0, 1))
+
+
+def curves_png(curves: dict[str, list[tuple[int, float]]], out: Path) -> None:
+    """The reconstruction-loss figure: each ``train/`` curve as a line, its ``val/`` points as rings."""
+    series: list[Series] = []
+    for name, colour in CURVE_COLOURS.items():
+        for stage, kind in (("train", "line"), ("val", "dot")):
+            if curves.get(f"{stage}/{name}"):
+                series.append((f"{stage} {CURVE_LABELS[name]}", colour, curves[f"{stage}/{name}"], kind))
+    plot_png(series, out, "reconstruction loss: finest-scale appearance loss, both views")
 
 
 # --------------------------------------------------------------------------------------- main
