@@ -1,11 +1,11 @@
 # @package _global_
 # The default recipe (`python train.py`): UnDEMoN 2.0 (d_dis_p) on the `default` synthetic world, sized
 # for a 2-core CPU. One line per departure from the paper's recipe (experiment=paper_kitti); the
-# measurement behind each is in docs/results.md §1.5. The loss, its weights, the lr schedule shape
-# (halved at 3/5 and 4/5) and the nets are the paper's.
+# measurement behind each is in docs/results.md §1.5 and §8. The loss, its weights, the lr schedule shape
+# (halved at 3/5 and 4/5) and the nets are the paper's (He-initialised, on centred images: §8.1).
 data:
-  height: 64       # 64x128 instead of 256x512: 16x fewer pixels per step
-  width: 128
+  height: 64       # 64x256 instead of 256x512: 8x fewer pixels per step; 256 wide for far disparities
+  width: 256
   batch_size: 8    # monodepth's 8; the paper states none, paper_kitti takes UnDEMoN v1's 4
   num_workers: 1
   dataset:
@@ -15,6 +15,7 @@ data:
     enabled: false # no flips/crops/colour changes: they slowed learning in a run this short
 
 model:
+  max_disp: 0.1    # 0.1 of the width instead of 0.3: the world's nearest 1 % (3 m) is at 0.1
   init_disp: 0.03  # disparity starts at 0.03 of the width instead of 0.15, near the world's disparities
   loss:
     terms:
