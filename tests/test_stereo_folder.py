@@ -5,10 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +14,7 @@ import torch
 from oracles import ORACLE, DisparityOracle
 from PIL import Image
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from train_cli import run_script
 
 from undemon.config import EvalRuntimeConfig, SemiglobalConfig, StereoFolderConfig
 from undemon.data.stereo_folder import StereoFolderDataset, read_disparity, read_pfm, write_pfm
@@ -303,12 +301,6 @@ def shifted_rig(root: Path, disparity: int = 3, n: int = 3) -> Path:
     return root
 
 
-def _python(script: str, args: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    cmd = [sys.executable, str(REPO / script), *args]
-    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
-
-
 @pytest.mark.slow
 def test_readme_lines_train_and_evaluate_a_stereo_folder(tmp_path: Path) -> None:
     rig = shifted_rig(tmp_path / "rig")
@@ -316,7 +308,7 @@ def test_readme_lines_train_and_evaluate_a_stereo_folder(tmp_path: Path) -> None
     train = [a.replace("DIR", str(rig)) for a in readme_command("train.py", "data=stereo_folder")]
     assert train == ["data=stereo_folder", f"data.root={rig}"]
     # Only the length of the run and where it writes are added to the README line.
-    done = _python(
+    done = run_script(
         "train.py",
         [*train, "trainer.max_steps=2", f"hydra.run.dir={run_dir}", f"paths.log_dir={tmp_path / 'logs'}"],
         tmp_path,
@@ -339,7 +331,7 @@ def test_readme_lines_train_and_evaluate_a_stereo_folder(tmp_path: Path) -> None
     evaluate_args = [a.replace("RUN", str(run_dir)) for a in readme_command("eval.py", "eval=stereo_folder")]
     assert evaluate_args == [f"ckpt_path={run_dir}/checkpoints/last.ckpt", "eval=stereo_folder"]
     out = tmp_path / "eval"
-    done = _python("eval.py", [*evaluate_args, f"hydra.run.dir={out}", "num_workers=0"], tmp_path)
+    done = run_script("eval.py", [*evaluate_args, f"hydra.run.dir={out}", "num_workers=0"], tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     report = json.loads((out / "eval_metrics.json").read_text())
     assert report["protocol"] == "stereo_folder" and report["counts"]["num_images"] == 3

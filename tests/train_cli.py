@@ -3,6 +3,7 @@ determinism, bad input). Not a test module: the tests import it (pytest puts tes
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -65,6 +66,15 @@ def finish(proc: subprocess.Popen[bytes], log: Path, timeout: float = 900) -> tu
             proc.kill()
             proc.wait()
     return proc.returncode, log.read_text(errors="replace")
+
+
+def run_script(
+    script: str, args: Sequence[str], cwd: Path, timeout: float = 900
+) -> subprocess.CompletedProcess[str]:
+    """``python <repo>/<script> <args>`` in ``cwd``, unbuffered, its output captured as text."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    cmd = [sys.executable, str(REPO_ROOT / script), *args]
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
 
 
 def run(
