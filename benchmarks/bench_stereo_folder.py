@@ -121,7 +121,7 @@ def ours(folder: Path, ckpt: Path, semiglobal: bool, out: Path) -> dict[str, Any
         str(REPO_ROOT / "eval.py"),
         f"ckpt_path={ckpt}",
         "eval=stereo_folder",
-        "data=stereo_folder",
+        # The checkpoint knows its data (stereo_folder); only the folder is given.
         f"data.root={folder}",
         f"eval.semiglobal.enabled={str(semiglobal).lower()}",
         f"hydra.run.dir={out}",
