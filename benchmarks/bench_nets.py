@@ -113,8 +113,10 @@ def inference_case(
     precision = precision or "32-true"
     dtype = torch.bfloat16 if precision == "bf16-mixed" else torch.float32
     torch.manual_seed(0)
-    reference = DispNet().eval()
-    net = DispNet().eval()
+    # The synthetic recipe's disparity bound: the backends' bf16 check compares against the plain net,
+    # and an untrained one under 0.3 spreads 3x wider than trained nets do (tests/test_inference.py).
+    reference = DispNet(max_disp=0.1).eval()
+    net = DispNet(max_disp=0.1).eval()
     net.load_state_dict(reference.state_dict())
     cpu = torch.device("cpu")
 

@@ -21,7 +21,9 @@ FAST = ["eager", "jit"] + (["onnxruntime"] if importlib.util.find_spec("onnxrunt
 @pytest.fixture(scope="module")
 def net_and_images() -> tuple[DispNet, torch.Tensor, torch.Tensor]:
     torch.manual_seed(0)
-    net = DispNet(init_disp=0.03).eval()
+    # The synthetic recipe's bound: an untrained He-initialised DispNet under 0.3 spreads its start over a
+    # tenth of the width, 3x what trained nets give (their bf16 |Δ| is ~7e-4, inside the tolerance).
+    net = DispNet(max_disp=0.1, init_disp=0.03).eval()
     images = torch.rand(3, 3, 64, 128)
     with torch.no_grad():
         reference = net(images)[0]
@@ -29,7 +31,7 @@ def net_and_images() -> tuple[DispNet, torch.Tensor, torch.Tensor]:
 
 
 def _copy(net: DispNet) -> DispNet:
-    other = DispNet(init_disp=0.03)
+    other = DispNet(max_disp=0.1, init_disp=0.03)
     other.load_state_dict(net.state_dict())
     return other
 

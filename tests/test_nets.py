@@ -153,12 +153,14 @@ def test_dispnet_activation_is_max_disp_sigmoid() -> None:
 
 
 def test_init_disp_sets_initial_disparity() -> None:
+    torch.manual_seed(0)
     net = DispNet(init_disp=0.03)
     with torch.no_grad():
-        disps = net(torch.rand(1, 3, 64, 128))
-    for disp in disps:
-        assert abs(disp.mean().item() - 0.03) < 0.003
-        assert (disp - 0.03).abs().max().item() < 0.01
+        finest = net(torch.rand(1, 3, 64, 128))[0]
+    # The He-initialised features spread the start around init_disp (issue #22: an output that does not
+    # depend on the image is what made seeds collapse), the finest scale's median near it.
+    assert abs(finest.median().item() - 0.03) < 0.01
+    assert finest.std().item() > 1e-3
     # With the features removed the head outputs its bias alone: exactly init_disp.
     zero_head_weights(net)
     with torch.no_grad():

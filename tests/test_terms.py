@@ -7,6 +7,8 @@ import pytest
 import torch
 from model_configs import model_config
 
+import undemon.nets.layers
+import undemon.nets.posenet
 from undemon.errors import ConfigError
 from undemon.model import UnDEMoN
 from undemon.terms import build_terms
@@ -77,6 +79,25 @@ def fixed_batch() -> dict:
     }
 
 
+def _xavier_everywhere(module: torch.nn.Module) -> None:
+    for layer in module.modules():
+        if isinstance(layer, (torch.nn.Conv2d, torch.nn.ConvTranspose2d, torch.nn.Linear)):
+            torch.nn.init.xavier_uniform_(layer.weight)
+            if layer.bias is not None:
+                torch.nn.init.zeros_(layer.bias)
+
+
+@pytest.fixture
+def nets_of_before(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The nets as the code of :data:`BEFORE` built them (Xavier-uniform everywhere, the image uncentred),
+    drawing the same random numbers from the same seed: the terms are under test here, not the
+    initialisation that issue #22 changed."""
+    for module in (undemon.nets.layers, undemon.nets.posenet):
+        monkeypatch.setattr(module, "init_weights", _xavier_everywhere)
+        monkeypatch.setattr(module, "normalize_image", lambda x: x)
+
+
+@pytest.mark.usefixtures("nets_of_before")
 @pytest.mark.parametrize("case", list(CASES))
 def test_the_shipped_terms_give_the_numbers_of_the_loss_they_replaced(case: str) -> None:
     name, overrides = CASES[case]
@@ -93,6 +114,7 @@ def test_the_shipped_terms_give_the_numbers_of_the_loss_they_replaced(case: str)
         assert grad == pytest.approx(expected_grads[net], rel=1e-5), net
 
 
+@pytest.mark.usefixtures("nets_of_before")
 def test_a_term_logs_its_weighted_value_and_adds_it_to_the_total() -> None:
     torch.manual_seed(0)
     base = UnDEMoN(model_config("d", init_disp=0.03), height=H, width=W, num_frames=1)

@@ -76,9 +76,10 @@ def check_image_input(x: Tensor, channels: int, multiple: int, net: str) -> None
         )
 
 
-def normalize_image(x: Tensor) -> Tensor:
-    """``(x - IMAGE_MEAN) / IMAGE_STD`` for images in [0, 1]. Shapes: any -> same."""
-    return (x - IMAGE_MEAN) * (1.0 / IMAGE_STD)
+def normalize_image(x: Tensor, mean: float = IMAGE_MEAN, std: float = IMAGE_STD) -> Tensor:
+    """``(x - mean) / std`` for images in [0, 1]. Shapes: any -> same. (The constants are default
+    arguments so that TorchScript, which reads no module globals, compiles the nets.)"""
+    return (x - mean) * (1.0 / std)
 
 
 def init_weights(module: nn.Module) -> None:
