@@ -340,7 +340,10 @@ class StereoFolderDataset(StereoDataset):
         )
         return resize_intrinsics_pixel_centres(K, native_size, self.size)
 
-    def _view(self, side: str, frame: int, native: tuple[int, int] | None) -> tuple[Tensor, tuple[int, int]]:
+    def _view(
+        self, side: str, frame: int, native: tuple[int, int] | None, scale: float | None = None
+    ) -> tuple[Tensor, tuple[int, int]]:
+        """One view at the network size (or at ``scale`` of its native size) and its native size."""
         path = self.root / side / self.frames[frame]
         img = read_image(path)
         size = (img.height, img.width)
@@ -350,7 +353,8 @@ class StereoFolderDataset(StereoDataset):
                 f"image is {size[0]}x{size[1]} (HxW), expected {native[0]}x{native[1]}"
                 " like the other images of the sample (one calibration = one size)",
             )
-        return image_to_tensor(img, self.size), size
+        out = self.size if scale is None else (max(1, round(size[0] * scale)), max(1, round(size[1] * scale)))
+        return image_to_tensor(img, out), size
 
     def __getitem__(self, index: int) -> dict[str, Tensor]:
         t = self.targets[index]
@@ -374,18 +378,8 @@ class StereoFolderDataset(StereoDataset):
         """The left and right views ``3,h,w`` of sample ``index`` at ``scale`` of their native size (not
         the network's), e.g. for matching the pair itself."""
         t = self.targets[index]
-        native = read_image_size(self.root / "left" / self.frames[t])
-        size = (max(1, round(native[0] * scale)), max(1, round(native[1] * scale)))
-        views = []
-        for side in ("left", "right"):
-            path = self.root / side / self.frames[t]
-            img = read_image(path)
-            if (img.height, img.width) != native:
-                raise DataError(
-                    path, f"image is {img.height}x{img.width} (HxW), expected {native[0]}x{native[1]}"
-                )
-            views.append(image_to_tensor(img, size))
-        return views[0], views[1]
+        left, native = self._view("left", t, None, scale)
+        return left, self._view("right", t, native, scale)[0]
 
     def camera(self, index: int) -> tuple[np.ndarray, tuple[int, int], float]:
         """``(K at network resolution (3,3), native (H, W), baseline)`` of sample ``index``."""
