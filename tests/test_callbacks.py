@@ -25,6 +25,7 @@ from undemon.callbacks import (
     ImageGrids,
     MetricTable,
     ReconstructionCurves,
+    RunClock,
     TrajectoryPlot,
     reconstruction_grids,
 )
@@ -399,6 +400,7 @@ def test_callback_configs_compose_and_instantiate(
         "image_grids": ImageGrids,
         "metric_table": MetricTable,
         "trajectory_plot": TrajectoryPlot,
+        "run_clock": RunClock,
     }
     # The bar shows the metric the checkpoints are ranked by.
     assert built["progress_bar"].metric == monitor
@@ -429,3 +431,21 @@ def test_metric_table_tabulates_pose_errors_on_odometry_data(tmp_path: Path) -> 
     lines = (tmp_path / "t.csv").read_text().splitlines()
     assert lines == ["stage,epoch,step,ate_aligned,ate_metric,re", "val,0,10,0.125,0.5,0.0625"]
     assert "ATE (scale-aligned)" in (tmp_path / "t.md").read_text()
+
+
+def test_run_clock_logs_growing_cpu_and_wall_seconds_at_each_validation(tmp_path: Path) -> None:
+    """Each validation after the sanity check gets one ``time/cpu_seconds``, ``time/wall_seconds`` and
+    ``time/validation_cpu_seconds`` point at its global step, positive and growing, the validations' part
+    less than the whole: what benchmarks/time_to_quality.py reads."""
+    logger = TensorBoardLogger(tmp_path, name="tb", version="")
+    _fit(tmp_path, FakeUnDEMoN(), [RunClock()], logger)
+    acc = _events(logger.log_dir)
+    curves = {}
+    for tag in ("time/cpu_seconds", "time/validation_cpu_seconds", "time/wall_seconds"):
+        points = [(e.step, e.value) for e in acc.Scalars(tag)]
+        # Two epochs of two batches: validations at steps 2 and 4 (the sanity check is not counted).
+        assert [step for step, _ in points] == [2, 4], tag
+        assert 0 < points[0][1] < points[1][1], tag
+        curves[tag] = [v for _, v in points]
+    validation, total = curves["time/validation_cpu_seconds"], curves["time/cpu_seconds"]
+    assert all(v < c for v, c in zip(validation, total, strict=True))

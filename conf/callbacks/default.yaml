@@ -12,6 +12,7 @@
 #   image_grids           targets, BIS and DISNet reconstructions, disparity, error maps (Figs. 4 and 6)
 #   metric_table          depth metrics per validation: TensorBoard text + metrics_table.csv/.md
 #   trajectory_plot       odometry data: the chained validation trajectory vs the ground truth
+#   run_clock             CPU and wall seconds of the fit at every validation (time/*)
 defaults:
   - model_checkpoint
   - progress_bar
@@ -20,4 +21,5 @@ defaults:
   - image_grids
   - metric_table
   - trajectory_plot
+  - run_clock
   - _self_

@@ -6,6 +6,7 @@
 - :class:`MetricTable`: the depth metrics of every validation (and test) as a markdown table in
   TensorBoard and as ``metrics_table.csv`` / ``.md`` in the run folder.
 - :class:`TrajectoryPlot`: odometry runs, the chained validation trajectory against the ground truth.
+- :class:`RunClock`: the CPU and wall seconds of the fit at every validation, beside its metrics.
 
 Under DDP every rank runs the hooks but only global rank zero writes, and files are replaced atomically,
 so a crash never leaves a half-written table. Without a :class:`TensorBoardLogger` (e.g. ``logger=csv``,
@@ -35,6 +36,7 @@ from undemon.data.datasets import source_offsets
 from undemon.errors import DataError
 from undemon.eval.pose import chain_steps, trajectory_image
 from undemon.io import atomic_write_text
+from undemon.machine import MachineUsage, live_children_cpu_seconds
 from undemon.report import DEPTH_METRIC_NAMES, POSE_METRIC_NAMES, label, markdown_table
 from undemon.viz import colorize, error_map, make_grid, per_sample_percentile
 
@@ -559,3 +561,49 @@ class TrajectoryPlot(pl.Callback):
             if len(longest) >= 2:
                 out[sequence] = ([frames[f][0] for f in longest], [frames[f][1] for f in longest])
         return out
+
+
+# ------------------------------------------------------------------------------------------ clock
+class RunClock(pl.Callback):
+    """Log how much the fit has cost so far at every validation, at its global step, to every logger:
+    ``time/cpu_seconds`` (this process, its ended children and its running loader workers, since the fit
+    started), ``time/validation_cpu_seconds`` (the part of it spent in validations, this one included)
+    and ``time/wall_seconds``. With the ``val/`` metrics at the same steps this gives learning per
+    CPU-second of training (``benchmarks/time_to_quality.py``), however often a run validates. Rank zero
+    logs its own process: under DDP each rank costs about as much.
+    """
+
+    def __init__(self) -> None:
+        self._start: float | None = None
+        self._start_wall = 0.0
+        self._validation_start = 0.0
+        self._validation_total = 0.0
+
+    @staticmethod
+    def _cpu_seconds() -> float:
+        return MachineUsage.now().cpu_seconds + live_children_cpu_seconds()
+
+    def on_fit_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        import time
+
+        self._start, self._start_wall, self._validation_total = self._cpu_seconds(), time.perf_counter(), 0.0
+
+    def on_validation_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        self._validation_start = self._cpu_seconds()
+
+    def on_validation_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        import time
+
+        if trainer.sanity_checking or self._start is None:
+            return
+        now = self._cpu_seconds()
+        self._validation_total += now - self._validation_start
+        if not trainer.is_global_zero:
+            return
+        values = {
+            "time/cpu_seconds": now - self._start,
+            "time/validation_cpu_seconds": self._validation_total,
+            "time/wall_seconds": time.perf_counter() - self._start_wall,
+        }
+        for logger in trainer.loggers:
+            logger.log_metrics(values, step=trainer.global_step)

@@ -31,6 +31,22 @@ def num_workers(limit: int = 16) -> int:
     return max(1, min(limit, cores - 1))
 
 
+def live_children_cpu_seconds() -> float:
+    """CPU seconds of this process's running ``multiprocessing`` children (data loader workers), which
+    ``RUSAGE_CHILDREN`` counts only once they have ended; 0 off Linux (no ``/proc``)."""
+    import multiprocessing
+
+    ticks = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    total = 0.0
+    for child in multiprocessing.active_children():
+        try:  # fields 14, 15 (utime, stime) follow the parenthesised command name
+            fields = Path(f"/proc/{child.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / ticks
+        except (OSError, ValueError, IndexError):
+            continue
+    return total
+
+
 @dataclass(frozen=True)
 class MachineUsage:
     """CPU seconds of this process (and its finished children: data workers, generators) and the
