@@ -29,7 +29,7 @@ def conv_relu(in_channels: int, out_channels: int, kernel_size: int, stride: int
     """
     return nn.Sequential(
         nn.Conv2d(in_channels, out_channels, kernel_size, stride=stride, padding=kernel_size // 2),
-        nn.ReLU(),
+        nn.ReLU(inplace=True),
     )
 
 
@@ -45,7 +45,7 @@ def upconv_relu(in_channels: int, out_channels: int) -> nn.Sequential:
     """
     return nn.Sequential(
         nn.ConvTranspose2d(in_channels, out_channels, 3, stride=2, padding=1, output_padding=1),
-        nn.ReLU(),
+        nn.ReLU(inplace=True),
     )
 
 
