@@ -467,3 +467,14 @@ def test_appearance_gradient_is_finite_where_an_ssim_numerator_factor_vanishes(
     assert torch.isfinite(loss) and torch.isfinite(grad).all()
     (expected,) = torch.autograd.grad(composed_appearance(x, y), y)
     torch.testing.assert_close(grad, expected, rtol=1e-4, atol=1e-6)
+
+
+def test_min3x3_is_the_3x3_min_pool() -> None:
+    """The erosion of the SSIM weights equals min-pooling (as ``-max_pool2d(-x)``) exactly, on soft
+    weights and on a 0/1 mask."""
+    from undemon.losses import _min3x3
+
+    g = torch.Generator().manual_seed(0)
+    soft = torch.rand(2, 1, 7, 9, generator=g)
+    for x in (soft, (soft > 0.2).float()):
+        assert torch.equal(_min3x3(x), -F.max_pool2d(-x, kernel_size=3, stride=1))

@@ -50,8 +50,8 @@ class LossMap(NamedTuple):
 
     Attributes:
         value: ``B,1,H,W`` loss of each pixel.
-        weight: ``B,1,H,W`` (0/1 validity or soft weights, no gradient) or ``None``: every pixel counts
-            once.
+        weight: ``B,1,H,W`` or broadcastable to it (0/1 validity or soft weights, no gradient) or
+            ``None``: every pixel counts once.
     """
 
     value: Tensor
@@ -66,7 +66,8 @@ class LossMap(NamedTuple):
         return (self.value * weight).sum() / weight.sum().clamp_min(1.0)
 
     def masked(self, mask: Tensor | None) -> LossMap:
-        """The same map counting only where ``mask`` (``B,1,H,W``, bool or 0/1) is set as well."""
+        """The same map counting only where ``mask`` (``B,1,H,W`` or broadcastable to it, e.g. ``B,1,1,1``
+        per sample; bool, 0/1 or soft weights) is set as well."""
         if mask is None:
             return self
         mask = mask.to(self.value.dtype)
@@ -103,6 +104,14 @@ def _box_sum3x3(x: Tensor) -> Tensor:
     the CPU): ``B,C,H,W`` -> ``B,C,H-2,W-2``."""
     rows = x[..., :, :-2] + x[..., :, 1:-1] + x[..., :, 2:]
     return rows[..., :-2, :] + rows[..., 1:-1, :] + rows[..., 2:, :]
+
+
+def _min3x3(x: Tensor) -> Tensor:
+    """Minimum over each 3x3 window, no padding (an erosion of a 0/1 mask), as separable minima of
+    shifted views: ``B,C,H,W`` -> ``B,C,H-2,W-2``. The same values as ``-max_pool2d(-x, 3, stride=1)``
+    (a minimum is exact in any order), without the pooling's index bookkeeping."""
+    rows = torch.minimum(torch.minimum(x[..., :, :-2], x[..., :, 1:-1]), x[..., :, 2:])
+    return torch.minimum(torch.minimum(rows[..., :-2, :], rows[..., 1:-1, :]), rows[..., 2:, :])
 
 
 def ssim(x: Tensor, y: Tensor, padding: Literal["valid", "reflect"] = "valid") -> Tensor:
@@ -189,8 +198,7 @@ def appearance_maps(
         ssim_weight, l1_weight = border, None
     else:
         mask = mask.to(target.dtype)
-        # 3x3 min-pool == erosion; as -max_pool(-m) since PyTorch has no min-pool.
-        ssim_weight = F.pad(-F.max_pool2d(-mask, kernel_size=3, stride=1), (1, 1, 1, 1))
+        ssim_weight = F.pad(_min3x3(mask), (1, 1, 1, 1))
         l1_weight = mask
     return LossMap(F.pad(ssim_value, (1, 1, 1, 1)), ssim_weight), LossMap(l1_value, l1_weight)
 

@@ -327,13 +327,13 @@ class TemporalAppearance(LossTerm):
         target = inputs.targets[scale][: inputs.batch_size]
         maps: list[LossMap] = []
         for i in range(n_src):
-            mask = None if paper else valid[:, i]
+            pair = inputs.photometric.appearance(target, warped[:, i], None if paper else valid[:, i])
             if source_valid is not None:
-                # A per-sample 0/1 weight broadcast to the pixels: with every source real, the paper
-                # form's mask is all ones and its masked mean is the plain mean.
+                # A per-sample 0/1 weight on both maps (constant over a sample's pixels, so it passes
+                # SSIM's 3x3 erosion unchanged): with every source real, the masked mean is the plain one.
                 keep = source_valid[:, i].to(warped.dtype).view(b, 1, 1, 1)
-                mask = keep.expand_as(valid[:, i]) if mask is None else mask * keep
-            maps.extend(inputs.photometric.appearance(target, warped[:, i], mask))
+                pair = tuple(m.masked(keep) for m in pair)
+            maps.extend(pair)
         return tuple(maps)
 
 
