@@ -10,11 +10,13 @@ Figures (``nets`` section of ``benchmarks/results.json``):
   would write by hand). Per batch: median latency, images/s, achieved GFLOP/s (from the best time) and
   the deviation of the finest disparity from the plain float32 network; per variant the build time
   (tracing, export or compilation) and peak RSS.
-* ``matmul`` inside every case: the best ``torch.mm`` FLOP/s of the case's own dtype (float32 or
-  bfloat16; 2048² and 4096²), measured in the same process just before and after the DispNet timings
-  (best of both), so the fraction compares two figures taken under the same conditions.
-* ``dispnet_fp32_fraction`` / ``dispnet_bf16_fraction``: the best achieved FLOP/s among the float32
-  (bfloat16) variants ÷ that case's own-dtype matmul peak (``*_config`` names the variant and batch).
+* ``matmul`` inside every case: the best GEMM FLOP/s of the case's own dtype (float32 or bfloat16;
+  2048² and 4096²; ``torch.mm`` and oneDNN's GEMM as a 1x1 convolution, `matmul_peak`), measured in
+  the same process just before and after the DispNet timings (best of both), so the fraction compares
+  two figures taken under the same conditions.
+* ``dispnet_fp32_fraction`` / ``dispnet_bf16_fraction``: what ``backend=auto`` achieves in float32 at
+  batch 1 (bfloat16 at batch 8) ÷ that case's own-dtype GEMM peak (``*_config`` names the variant and
+  batch); ``*_best`` the best of all variants of that dtype at either batch.
   ``default_backend`` is what ``backend=auto`` runs on this CPU.
 
 Each variant runs in its own spawned process (:func:`bench_common.run_isolated`), so its peak RSS is its
@@ -79,15 +81,28 @@ def net_statistics(height: int, width: int, num_frames: int = 3) -> dict[str, An
 
 # ---------------------------------------------------------------------------------------- matmul
 def matmul_peak(dtype: Any, sizes: tuple[int, ...], repeats: int) -> dict[str, Any]:
-    """Best ``torch.mm`` GFLOP/s of ``dtype`` over square matrices of ``sizes`` (this process's threads)."""
-    import torch
+    """Best GEMM GFLOP/s of ``dtype`` (this process's threads) over square sizes ``n`` of ``sizes``.
 
-    by_size = {}
+    Two GEMMs are timed: ``torch.mm`` of two ``n x n`` matrices (BLAS: MKL on x86) and oneDNN's, as the
+    1x1 convolution of a channels-last ``1,n,64,64`` input by ``n,n,1,1`` weights (``4096 x n x n``); the
+    peak is the better of the two. On some CPUs the BLAS path is far from the hardware (MKL on AMD runs
+    float32 at about half of oneDNN's rate here), and a peak that DispNet's oneDNN convolutions exceed
+    would make the fraction meaningless.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    by_size, onednn = {}, {}
     for n in sizes:
         a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
         timing = bc.time_calls(lambda a=a, b=b: torch.mm(a, b), repeats=repeats, warmup=1)
         by_size[str(n)] = 2 * n**3 / timing.best / 1e9
-    return {"gflops": max(by_size.values()), "by_size": by_size}
+        x = torch.randn(1, n, 64, 64).to(dtype).contiguous(memory_format=torch.channels_last)
+        w = torch.randn(n, n, 1, 1).to(dtype)
+        with torch.no_grad():
+            timing = bc.time_calls(lambda x=x, w=w: F.conv2d(x, w), repeats=repeats, warmup=1)
+        onednn[str(n)] = 2 * 64 * 64 * n * n / timing.best / 1e9
+    return {"gflops": max(*by_size.values(), *onednn.values()), "by_size": by_size, "onednn_by_size": onednn}
 
 
 # ------------------------------------------------------------------------------------- inference
@@ -179,6 +194,7 @@ def run(quick: bool = False, repeats: int | None = None, variants: list[str] | N
     height, width = QUICK_SIZE if quick else FULL_SIZE
     repeats = repeats or (1 if quick else 5)
     chosen = variants or list(QUICK_VARIANTS if quick else VARIANTS)
+    batches = (1, 2) if quick else BATCHES
     threads = torch.get_num_threads()
     stats = net_statistics(height, width)
     gflops = stats["dispnet"]["gflops"]
@@ -191,7 +207,7 @@ def run(quick: bool = False, repeats: int | None = None, variants: list[str] | N
             width=width,
             repeats=repeats,
             gflops_per_image=gflops,
-            batches=(1, 2) if quick else BATCHES,
+            batches=batches,
             mm_sizes=(256,) if quick else (2048, 4096),
             threads=threads,
         )
@@ -204,10 +220,20 @@ def run(quick: bool = False, repeats: int | None = None, variants: list[str] | N
         "dispnet_gflops_per_image": gflops,
         "default_backend": resolve_backend("auto", torch.device("cpu")),
     }
-    for precision, key in (("32-true", "dispnet_fp32_fraction"), ("bf16-mixed", "dispnet_bf16_fraction")):
+    # The headline figures are what backend=auto runs (eval.py, predict.py), at the issue's batch per
+    # dtype; the best variant of each dtype is reported beside them.
+    auto = result["default_backend"]
+    for precision, batch, key in (
+        ("32-true", 1, "dispnet_fp32_fraction"),
+        ("bf16-mixed", 8, "dispnet_bf16_fraction"),
+    ):
+        batch = batch if f"b{batch}" in inference.get(f"{auto}/{precision}", {}) else max(batches)
+        case = inference.get(f"{auto}/{precision}", {}).get(f"b{batch}", {})
+        result[key] = case.get("fraction_of_matmul")
+        result[f"{key}_config"] = f"{auto}/{precision} b{batch}"
         best = best_case(inference, precision)
-        result[key] = best[1]["fraction_of_matmul"] if best else None
-        result[f"{key}_config"] = best[0] if best else None
+        result[f"{key}_best"] = best[1]["fraction_of_matmul"] if best else None
+        result[f"{key}_best_config"] = best[0] if best else None
     return result
 
 
@@ -267,7 +293,7 @@ def tables(result: dict[str, Any]) -> list[bc.Table]:
             "latency ms",
             "img/s",
             "GFLOP/s",
-            "own-dtype mm GFLOP/s",
+            "own-dtype GEMM peak GFLOP/s",
             "fraction",
             "max abs diff vs fp32",
             "build s",

@@ -158,6 +158,7 @@ def train_case(
     compile_losses: bool = False,
     fused_adam: bool | None = None,
     benchmark: bool | None = None,
+    extra: tuple[str, ...] = (),
 ) -> dict[str, Any]:
     """Full steps (Trainer) interleaved with bare forward+backward steps; one spawned child runs this.
 
@@ -166,7 +167,8 @@ def train_case(
     ``channels_last``, ``compile_nets``, ``compile_losses`` (``model.speed.*``), ``fused_adam``
     (``model.optim.fused``) and ``precision`` (a Lightning precision string) are set through the model
     config as a user would; ``accelerator="gpu"`` runs on the first CUDA device (``bench_gpu.py``),
-    where ``benchmark`` is the Trainer's (``torch.backends.cudnn.benchmark``).
+    where ``benchmark`` is the Trainer's (``torch.backends.cudnn.benchmark``). ``extra``: more config
+    overrides (e.g. ``data.num_frames=1``).
     """
     import torch
     from lightning.pytorch import Callback, Trainer, seed_everything
@@ -179,7 +181,7 @@ def train_case(
         torch.set_num_threads(threads)
     warnings.filterwarnings("ignore")  # Lightning's "few workers" / "no val" advice is not the point here
     seed_everything(0, workers=True)
-    data_cfg, model_cfg, cfg = bc.data_config(preset, height, width, batch_size, model_name)
+    data_cfg, model_cfg, cfg = bc.data_config(preset, height, width, batch_size, model_name, extra)
     model_cfg.speed.channels_last = channels_last
     model_cfg.speed.compile_nets = compile_nets
     model_cfg.speed.compile_losses = compile_losses
@@ -413,6 +415,16 @@ VARIANTS: dict[str, dict[str, Any]] = {
 DEFAULT_VARIANTS: tuple[str, ...] = ("bf16-mixed",)
 HEADLINE = "d_dis_p@64x128b8"
 HEADLINE_256 = "d_dis_p@256x512b4"
+#: The stereo-folder recipe's step (conf/experiment/stereo_folder.yaml: ``d_dis``, 256x320, batch 1, one
+#: frame, its ``init_disp``, the CPU's precision) on the benchmark world's images at that size.
+STEREO_FOLDER_CASE = "d_dis@256x320b1+stereo_folder"
+STEREO_FOLDER = {
+    "model_name": "d_dis",
+    "height": 256,
+    "width": 320,
+    "batch_size": 1,
+    "extra": ("data.num_frames=1", "model.init_disp=0.05"),
+}
 
 
 def run(
@@ -422,6 +434,7 @@ def run(
     paper_size: bool = True,
     variants: list[str] | None = None,
     runs: int = 3,
+    stereo_folder: bool = True,
 ) -> dict[str, Any]:
     """All cases of this topic (``variants``: a subset of :data:`VARIANTS`); returns the ``train``
     results section.
@@ -458,6 +471,15 @@ def run(
         cases[f"d_dis_p@{ph}x{pw}b4"] = repeated_case(
             runs, model_name="d_dis_p", preset=preset, threads=threads, **paper
         )
+    if stereo_folder:
+        from undemon.machine import cpu_precision
+
+        recipe = {**STEREO_FOLDER, "precision": cpu_precision(), "steps": 8, "warmup": 2}
+        if quick:  # the code path only, at the smoke size
+            recipe.update(height=h, width=w, steps=steps, warmup=warmup, inline=True)
+        cases[STEREO_FOLDER_CASE] = repeated_case(
+            1 if quick else runs, **recipe, preset=preset, threads=threads
+        )
     losses = {
         f"{h}x{w}b{batch}": bc.run_isolated(
             "bench_train:loss_case",
@@ -476,6 +498,8 @@ def run(
         "runs": runs,
         "step_overhead_d_dis_p_eager": cases.get(headline, {}).get("overhead"),
         "step_overhead_d_dis_p_eager_256x512": cases.get(HEADLINE_256, {}).get("overhead"),
+        "step_overhead_stereo_folder": cases.get(STEREO_FOLDER_CASE, {}).get("overhead"),
+        "step_overhead_stereo_folder_precision": cases.get(STEREO_FOLDER_CASE, {}).get("precision"),
     }
 
 
@@ -545,6 +569,7 @@ def main() -> None:
     parser.add_argument("--variants", default=None, help=f"comma-separated subset of {','.join(VARIANTS)}")
     parser.add_argument("--runs", type=int, default=3, help="processes per headline case (median run)")
     parser.add_argument("--no-paper-size", action="store_true", help="skip the 256x512 case")
+    parser.add_argument("--no-stereo-folder", action="store_true", help="skip the stereo-folder recipe case")
     args = parser.parse_args()
     usage = bc.Usage()
     result = run(
@@ -552,6 +577,7 @@ def main() -> None:
         repeats=args.repeats,
         models=args.models.split(",") if args.models else None,
         paper_size=not args.no_paper_size,
+        stereo_folder=not args.no_stereo_folder,
         variants=[v for v in args.variants.split(",") if v] if args.variants is not None else None,
         runs=args.runs,
     )

@@ -41,11 +41,12 @@ BENCH_BUDGET_S, QUICK_BUDGET_S = 900.0, 120.0
 #: (key, target, direction, issue): the figure must be >= target ("min") or <= target ("max").
 TARGETS: tuple[tuple[str, float, str, str], ...] = (
     ("gt_speedup_vs_reference", 5.0, "min", "#18"),
-    ("dispnet_fp32_fraction", 0.7, "min", "#18"),
-    ("dispnet_bf16_fraction", 0.6, "min", "#18"),
-    ("step_overhead_d_dis_p_eager", 1.2, "max", "#18"),
-    ("step_overhead_d_dis_p_eager_256x512", 1.2, "max", "#18"),
-    ("bench_seconds", BENCH_BUDGET_S, "max", "#18"),
+    ("dispnet_fp32_fraction", 0.75, "min", "#23"),
+    ("dispnet_bf16_fraction", 0.6, "min", "#23"),
+    ("step_overhead_d_dis_p_eager", 1.2, "max", "#23"),
+    ("step_overhead_d_dis_p_eager_256x512", 1.2, "max", "#23"),
+    ("step_overhead_stereo_folder", 1.2, "max", "#23"),
+    ("bench_seconds", BENCH_BUDGET_S, "max", "#23"),
     ("loader_over_step_rate", 2.0, "min", "#8"),
     ("eigen_eval_seconds", 20.0, "max", "#8"),
 )
@@ -58,9 +59,15 @@ HEADLINE_SOURCES: dict[str, tuple[str, str]] = {
     "dispnet_fp32_fraction_config": ("nets", "dispnet_fp32_fraction_config"),
     "dispnet_bf16_fraction": ("nets", "dispnet_bf16_fraction"),
     "dispnet_bf16_fraction_config": ("nets", "dispnet_bf16_fraction_config"),
+    "dispnet_fp32_fraction_best": ("nets", "dispnet_fp32_fraction_best"),
+    "dispnet_fp32_fraction_best_config": ("nets", "dispnet_fp32_fraction_best_config"),
+    "dispnet_bf16_fraction_best": ("nets", "dispnet_bf16_fraction_best"),
+    "dispnet_bf16_fraction_best_config": ("nets", "dispnet_bf16_fraction_best_config"),
     "inference_default_backend": ("nets", "default_backend"),
     "step_overhead_d_dis_p_eager": ("train", "step_overhead_d_dis_p_eager"),
     "step_overhead_d_dis_p_eager_256x512": ("train", "step_overhead_d_dis_p_eager_256x512"),
+    "step_overhead_stereo_folder": ("train", "step_overhead_stereo_folder"),
+    "step_overhead_stereo_folder_precision": ("train", "step_overhead_stereo_folder_precision"),
 }
 
 

@@ -22,6 +22,7 @@ HEADLINE_KEYS = (
     "dispnet_fp32_fraction",
     "dispnet_bf16_fraction",
     "step_overhead_d_dis_p_eager",
+    "step_overhead_stereo_folder",
     "loader_over_step_rate",
     "eigen_eval_seconds",
     "bench_seconds",
@@ -64,6 +65,7 @@ def test_run_all_quick_writes_every_headline_key(
         assert "error" not in case, variant
         assert case["b1"]["max_abs_diff_vs_fp32"] <= 1e-3, variant
     assert "error" not in results["train"]["cases"]["d_dis_p@64x128b2"]
+    assert "error" not in results["train"]["cases"]["d_dis@256x320b1+stereo_folder"]
     assert set(results["train"]["losses"]["64x128b2"]["terms"]) == {"L1ap", "L2ap", "L3ap", "Lds", "Llr"}
     assert results["loader"]["cases"]["64x128b2+cache"]["identical_samples"] is True
     reference = results["eval"]["reference"]
@@ -123,13 +125,14 @@ def test_scripts_parse_their_options() -> None:
         "bench_loader.py",
         "bench_eval.py",
         "bench_kitti.py",
+        "time_to_quality.py",
     ]
     for script in [*scripts, "bench_gpu.py"]:
         proc = subprocess.run(
             [sys.executable, str(BENCH_DIR / script), "--help"], capture_output=True, text=True, timeout=120
         )
         assert proc.returncode == 0, proc.stderr
-        assert "--quick" in proc.stdout or "--dry-run" in proc.stdout
+        assert "--quick" in proc.stdout or "--dry-run" in proc.stdout or "--commit" in proc.stdout
 
 
 @pytest.mark.skipif(shutil.which("bash") is None, reason="needs bash")
@@ -175,3 +178,39 @@ def test_gpu_script_dry_run_on_the_cpu(tiny_dataset: Path, tmp_path: Path) -> No
     assert results["projection"]["row"] == "b4 trainer=gpu" and results["projection"]["hours"] > 0
     assert "projected wall time of the 240000-iteration paper recipe" in proc.stdout
     assert "DRY RUN" in proc.stdout
+
+
+def test_time_to_quality_reads_the_first_validation_below_the_target(bench, tmp_path: Path) -> None:
+    """Known answer: three runs' curves written as a RunClock run writes them; the figure is the
+    training CPU-seconds (validations' CPU taken out) at the first val abs rel <= 0.5 x baseline, the
+    median over runs, a run that never gets there counting as infinitely slow; the other figures of the
+    results file stay."""
+    import time_to_quality
+    from torch.utils.tensorboard import SummaryWriter
+
+    curves = {  # seed: [(step, val abs rel, cpu s, validation cpu s)]
+        0: [(50, 0.20, 60.0, 5.0), (100, 0.12, 120.0, 10.0), (150, 0.10, 180.0, 15.0)],
+        1: [(50, 0.30, 70.0, 4.0), (100, 0.135, 140.0, 8.0), (150, 0.13, 210.0, 12.0)],
+        2: [(50, 0.30, 60.0, 5.0), (100, 0.25, 120.0, 10.0), (150, 0.20, 180.0, 15.0)],
+    }
+    run_dirs = []
+    for seed, points in curves.items():
+        run_dir = tmp_path / f"s{seed}"
+        writer = SummaryWriter(str(run_dir / "tensorboard"))
+        for step, abs_rel, cpu, validation in points:
+            writer.add_scalar("val/abs_rel", abs_rel, step)
+            writer.add_scalar("time/cpu_seconds", cpu, step)
+            writer.add_scalar("time/validation_cpu_seconds", validation, step)
+        writer.close()
+        (run_dir / "metrics.json").write_text(json.dumps({"seed": seed, "baseline": {"abs_rel": 0.28}}))
+        run_dirs.append(str(run_dir))
+    out = tmp_path / "results.json"
+    out.write_text(json.dumps({"bench_seconds": 700.0}))
+    time_to_quality.main([*run_dirs, "--commit", "abc123", "--out", str(out)])
+    results = json.loads(out.read_text())
+    # target 0.14: seed 0 at step 100 (120 - 10), seed 1 at step 100 (140 - 8), seed 2 never.
+    runs = results["time_to_quality_detail"]["runs"]
+    assert [r["train_cpu_seconds"] for r in runs] == [110.0, 132.0, None]
+    assert results["time_to_quality"] == 132.0
+    assert results["time_to_quality_detail"]["commit"] == "abc123"
+    assert results["bench_seconds"] == 700.0
