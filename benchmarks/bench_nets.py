@@ -17,7 +17,8 @@ Figures (``nets`` section of ``benchmarks/results.json``):
 * ``dispnet_fp32_fraction`` / ``dispnet_bf16_fraction``: what ``backend=auto`` achieves in float32 at
   batch 1 (bfloat16 at batch 8) ÷ that case's own-dtype GEMM peak (``*_config`` names the variant and
   batch); ``*_best`` the best of all variants of that dtype at either batch.
-  ``default_backend`` is what ``backend=auto`` runs on this CPU.
+  ``default_backend`` (``default_backend_bf16``) is what ``backend=auto`` runs on this CPU in float32
+  (bfloat16).
 
 Each variant runs in its own spawned process (:func:`bench_common.run_isolated`), so its peak RSS is its
 own and a compile cache does not leak into another variant.
@@ -219,13 +220,13 @@ def run(quick: bool = False, repeats: int | None = None, variants: list[str] | N
         "inference": inference,
         "dispnet_gflops_per_image": gflops,
         "default_backend": resolve_backend("auto", torch.device("cpu")),
+        "default_backend_bf16": resolve_backend("auto", torch.device("cpu"), precision="bf16-mixed"),
     }
     # The headline figures are what backend=auto runs (eval.py, predict.py), at the batch per
     # dtype; the best variant of each dtype is reported beside them.
-    auto = result["default_backend"]
-    for precision, batch, key in (
-        ("32-true", 1, "dispnet_fp32_fraction"),
-        ("bf16-mixed", 8, "dispnet_bf16_fraction"),
+    for auto, precision, batch, key in (
+        (result["default_backend"], "32-true", 1, "dispnet_fp32_fraction"),
+        (result["default_backend_bf16"], "bf16-mixed", 8, "dispnet_bf16_fraction"),
     ):
         batch = batch if f"b{batch}" in inference.get(f"{auto}/{precision}", {}) else max(batches)
         case = inference.get(f"{auto}/{precision}", {}).get(f"b{batch}", {})
@@ -286,7 +287,9 @@ def tables(result: dict[str, Any]) -> list[bc.Table]:
     )
     inference = bc.Table(
         f"DispNet inference at {h}x{w} ({result['dispnet_gflops_per_image']:.1f} GFLOPs/image; "
-        f"backend=auto on this CPU: {result['default_backend']}; {fractions})",
+        f"backend=auto on this CPU: {result['default_backend']}, "
+        f"bf16 {result.get('default_backend_bf16')}; "
+        f"{fractions})",
         [
             "variant",
             "batch",

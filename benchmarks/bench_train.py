@@ -474,7 +474,7 @@ def run(
     if stereo_folder:
         from undemon.machine import cpu_precision
 
-        recipe = {**STEREO_FOLDER, "precision": cpu_precision(), "steps": 8, "warmup": 2}
+        recipe = {**STEREO_FOLDER, "precision": cpu_precision(), "steps": 6, "warmup": 2}
         if quick:  # the code path only, at the smoke size
             recipe.update(height=h, width=w, steps=steps, warmup=warmup, inline=True)
         cases[STEREO_FOLDER_CASE] = repeated_case(

@@ -11,7 +11,7 @@ import torch
 import undemon.inference as inference
 from undemon.config import EvalRuntimeConfig
 from undemon.errors import ConfigError, UndemonError
-from undemon.inference import CPU_BACKEND, predict_disparity, prepare_dispnet, resolve_backend
+from undemon.inference import CPU_BACKENDS, predict_disparity, prepare_dispnet, resolve_backend
 from undemon.nets import DispNet
 
 CPU = torch.device("cpu")
@@ -89,8 +89,10 @@ def test_a_backend_that_changes_the_output_is_refused(
 
 
 def test_backend_choice_and_errors() -> None:
-    assert resolve_backend("auto", CPU) == CPU_BACKEND
-    assert resolve_backend("auto", torch.device("cuda")) == "eager"
+    assert resolve_backend("auto", CPU) == CPU_BACKENDS["32-true"] == "eager"
+    assert resolve_backend("auto", CPU, precision="bf16-mixed") == CPU_BACKENDS["bf16-mixed"] == "jit"
+    assert prepare_dispnet(DispNet(max_disp=0.1), CPU, "auto", "bf16-mixed").backend == "jit"
+    assert resolve_backend("auto", torch.device("cuda"), precision="bf16-mixed") == "eager"
     with pytest.raises(ConfigError, match=r"'eval\.backend'.*CPU only"):
         resolve_backend("jit", torch.device("cuda"), "eval.backend")
     with pytest.raises(ConfigError, match=r"'backend'.*expected one of auto, eager, jit"):

@@ -383,7 +383,8 @@ class PathsConfig:
 
 # ---------------------------------------------------------------------------------------------- eval
 DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
-#: DispNet inference backends (:func:`undemon.inference.prepare_dispnet`; ``auto`` picks one per device).
+#: DispNet inference backends (:func:`undemon.inference.prepare_dispnet`; ``auto`` picks one per device
+#: and precision).
 INFERENCE_BACKENDS: tuple[str, ...] = ("auto", "eager", "jit", "compile", "onnxruntime")
 #: Inference precisions, spelled as Lightning's ``trainer.precision``.
 INFERENCE_PRECISIONS: tuple[str, ...] = ("32-true", "bf16-mixed")
@@ -576,7 +577,7 @@ class EvalRuntimeConfig:
     #: ``auto`` (CUDA when available) | ``cpu`` | ``cuda``.
     device: str = "auto"
     #: How the DispNet runs (:func:`undemon.inference.prepare_dispnet`; ``auto`` = the fastest measured
-    #: backend of the device) and in which precision.
+    #: backend of the device and precision) and in which precision.
     backend: str = "auto"
     precision: str = "32-true"
     #: Label of our row in the markdown table.
@@ -645,7 +646,8 @@ class PredictConfig:
     baseline: float | None = None
     #: ``auto`` | ``cpu`` | ``cuda``.
     device: str = "auto"
-    #: :func:`undemon.inference.prepare_dispnet`: ``auto`` = the device's fastest backend, else ``eager``
+    #: :func:`undemon.inference.prepare_dispnet`: ``auto`` = the fastest backend of the device and
+    #: precision, else ``eager``
     #: | ``jit`` | ``compile`` | ``onnxruntime``.
     backend: str = "auto"
     #: ``32-true`` | ``bf16-mixed`` (bf16 convolutions: faster on CPUs with AMX, ~1e-3 off).

@@ -14,9 +14,9 @@ finest disparity on the batch it is built on differs by more than :data:`INFEREN
   compiled once per input shape, on the first call);
 * ``onnxruntime``: exported to ONNX in memory and run by ONNX Runtime's CPU provider (CPU, ``32-true``).
 
-``auto`` is :data:`CPU_BACKEND` on a CPU and ``eager`` on CUDA. ``precision="bf16-mixed"`` runs the
-convolutions in bfloat16 (autocast), for CPUs with bf16 matrix units and for GPUs; its outputs differ
-from float32 by ~1e-3 of the width, so it is opt-in.
+``auto`` is :data:`CPU_BACKENDS` of the precision on a CPU and ``eager`` on CUDA.
+``precision="bf16-mixed"`` runs the convolutions in bfloat16 (autocast), for CPUs with bf16 matrix units
+and for GPUs; its outputs differ from float32 by ~1e-3 of the width, so it is opt-in.
 """
 
 from __future__ import annotations
@@ -35,9 +35,11 @@ from undemon.config import DEVICES, INFERENCE_BACKENDS, INFERENCE_PRECISIONS
 from undemon.errors import ConfigError, UndemonError
 from undemon.geometry import disp_to_depth
 
-#: The ``auto`` backend on a CPU: the fastest float32 one end to end (``compile`` runs a batch faster, but
-#: its build costs more than it saves over an Eigen split; ``jit`` is slower; benchmarks/README.md).
-CPU_BACKEND = "eager"
+#: The ``auto`` backend on a CPU per precision: the fastest one end to end (benchmarks/README.md). In
+#: float32 ``eager`` (``compile`` runs a batch faster, but its build costs more than it saves over an Eigen
+#: split; ``jit`` is slower); in bfloat16 ``jit`` (its fused, pre-reordered oneDNN convolutions beat eager
+#: autocast, which casts the weights on every call; built in under a second).
+CPU_BACKENDS: dict[str, str] = {"32-true": "eager", "bf16-mixed": "jit"}
 #: Largest accepted ``|Δ|`` of a prepared DispNet's finest disparity (fraction of the width) against the
 #: plain network, checked when it is built.
 INFERENCE_TOLERANCE = 1e-3
@@ -191,13 +193,15 @@ class PreparedDispNet:
         return f"PreparedDispNet(backend={self.backend!r}, precision={self.precision!r})"
 
 
-def resolve_backend(backend: str, device: torch.device, key: str = "backend") -> str:
-    """``auto`` -> :data:`CPU_BACKEND` on a CPU, ``eager`` elsewhere; a CPU-only backend on another
-    device is a ConfigError naming ``key``."""
+def resolve_backend(
+    backend: str, device: torch.device, key: str = "backend", precision: str = "32-true"
+) -> str:
+    """``auto`` -> the precision's :data:`CPU_BACKENDS` entry on a CPU, ``eager`` elsewhere; a CPU-only
+    backend on another device is a ConfigError naming ``key``."""
     if backend not in INFERENCE_BACKENDS:
         raise ConfigError(key, f"expected one of {', '.join(INFERENCE_BACKENDS)}, got {backend!r}")
     if backend == "auto":
-        return CPU_BACKEND if device.type == "cpu" else "eager"
+        return CPU_BACKENDS.get(precision, "eager") if device.type == "cpu" else "eager"
     if backend in ("jit", "onnxruntime") and device.type != "cpu":
         raise ConfigError(key, f"the {backend} backend runs on the CPU only, got device {device}")
     return backend
@@ -226,11 +230,11 @@ def prepare_dispnet(
         UndemonError: the prepared network's finest disparity differs from the plain network's by more
             than :data:`INFERENCE_TOLERANCE` (it is not used).
     """
-    name = resolve_backend(backend, device)
     if precision not in INFERENCE_PRECISIONS:
         raise ConfigError(
             "precision", f"expected one of {', '.join(INFERENCE_PRECISIONS)}, got {precision!r}"
         )
+    name = resolve_backend(backend, device, precision=precision)
     bf16 = precision == "bf16-mixed"
     if bf16 and name == "onnxruntime":
         raise ConfigError("precision", "the onnxruntime backend runs in 32-true precision only")
