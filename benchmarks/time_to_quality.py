@@ -61,13 +61,18 @@ def run_figure(run_dir: Path, factor: float) -> dict[str, Any]:
         ) from None
     found = scalars(run_dir)
     target = factor * baseline
+    # One point of each tag per validation, paired in order. RunClock logs beside the val/ metrics; the
+    # version of commit 8afc82f logged at the trainer's global step, one after Lightning's step for the
+    # validation's metrics, so a pair may differ by one step, never more.
+    vals, clocks = sorted(found["val/abs_rel"].items()), sorted(found["time/cpu_seconds"].items())
+    spent = sorted(found["time/validation_cpu_seconds"].items())
+    if not len(vals) == len(clocks) == len(spent):
+        raise SystemExit(f"{run_dir}: {len(vals)} validations but {len(clocks)} time/cpu_seconds points")
     curve = []
-    for step in sorted(found["val/abs_rel"]):
-        if step not in found["time/cpu_seconds"]:
-            raise SystemExit(f"{run_dir}: val/abs_rel at step {step} has no time/cpu_seconds beside it")
-        train_cpu = found["time/cpu_seconds"][step] - found["time/validation_cpu_seconds"].get(step, 0.0)
-        point = {"step": step, "val_abs_rel": found["val/abs_rel"][step], "train_cpu_seconds": train_cpu}
-        curve.append(point)
+    for (step, abs_rel), (clock_step, cpu), (_, validation_cpu) in zip(vals, clocks, spent, strict=True):
+        if clock_step - step not in (0, 1):
+            raise SystemExit(f"{run_dir}: val/abs_rel at step {step} pairs with time/* at step {clock_step}")
+        curve.append({"step": step, "val_abs_rel": abs_rel, "train_cpu_seconds": cpu - validation_cpu})
     first = next((point for point in curve if point["val_abs_rel"] <= target), None)
     return {
         "run_dir": str(run_dir),

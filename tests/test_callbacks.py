@@ -435,16 +435,18 @@ def test_metric_table_tabulates_pose_errors_on_odometry_data(tmp_path: Path) -> 
 
 def test_run_clock_logs_growing_cpu_and_wall_seconds_at_each_validation(tmp_path: Path) -> None:
     """Each validation after the sanity check gets one ``time/cpu_seconds``, ``time/wall_seconds`` and
-    ``time/validation_cpu_seconds`` point at its global step, positive and growing, the validations' part
-    less than the whole: what benchmarks/time_to_quality.py reads."""
+    ``time/validation_cpu_seconds`` point at the step of its ``val/`` metrics, positive and growing, the
+    validations' part less than the whole: what benchmarks/time_to_quality.py reads."""
     logger = TensorBoardLogger(tmp_path, name="tb", version="")
     _fit(tmp_path, FakeUnDEMoN(), [RunClock()], logger)
     acc = _events(logger.log_dir)
     curves = {}
+    # Two epochs: two validations after the sanity check, logged at the steps of their val/ metrics.
+    val_steps = [e.step for e in acc.Scalars("val/abs_rel")]
+    assert len(val_steps) == 2
     for tag in ("time/cpu_seconds", "time/validation_cpu_seconds", "time/wall_seconds"):
         points = [(e.step, e.value) for e in acc.Scalars(tag)]
-        # Two epochs of two batches: validations at steps 2 and 4 (the sanity check is not counted).
-        assert [step for step, _ in points] == [2, 4], tag
+        assert [step for step, _ in points] == val_steps, tag
         assert 0 < points[0][1] < points[1][1], tag
         curves[tag] = [v for _, v in points]
     validation, total = curves["time/validation_cpu_seconds"], curves["time/cpu_seconds"]

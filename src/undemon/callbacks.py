@@ -565,12 +565,12 @@ class TrajectoryPlot(pl.Callback):
 
 # ------------------------------------------------------------------------------------------ clock
 class RunClock(pl.Callback):
-    """Log how much the fit has cost so far at every validation, at its global step, to every logger:
+    """Log how much the fit has cost so far at every validation, beside its metrics (same step):
     ``time/cpu_seconds`` (this process, its ended children and its running loader workers, since the fit
     started), ``time/validation_cpu_seconds`` (the part of it spent in validations, this one included)
-    and ``time/wall_seconds``. With the ``val/`` metrics at the same steps this gives learning per
-    CPU-second of training (``benchmarks/time_to_quality.py``), however often a run validates. Rank zero
-    logs its own process: under DDP each rank costs about as much.
+    and ``time/wall_seconds``. With the ``val/`` metrics this gives learning per CPU-second of training
+    (``benchmarks/time_to_quality.py``), however often a run validates. Rank zero logs its own process:
+    under DDP each rank costs about as much.
     """
 
     def __init__(self) -> None:
@@ -591,19 +591,17 @@ class RunClock(pl.Callback):
     def on_validation_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         self._validation_start = self._cpu_seconds()
 
-    def on_validation_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+    def on_validation_epoch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         import time
 
         if trainer.sanity_checking or self._start is None:
             return
         now = self._cpu_seconds()
         self._validation_total += now - self._validation_start
-        if not trainer.is_global_zero:
-            return
         values = {
             "time/cpu_seconds": now - self._start,
             "time/validation_cpu_seconds": self._validation_total,
             "time/wall_seconds": time.perf_counter() - self._start_wall,
         }
-        for logger in trainer.loggers:
-            logger.log_metrics(values, step=trainer.global_step)
+        # Through the module's logging: the same step as the val/ metrics of this validation.
+        pl_module.log_dict(values, on_step=False, on_epoch=True, rank_zero_only=True)
