@@ -89,10 +89,13 @@ def test_a_backend_that_changes_the_output_is_refused(
 
 
 def test_backend_choice_and_errors() -> None:
-    assert resolve_backend("auto", CPU) == CPU_BACKENDS["32-true"] == "eager"
-    assert resolve_backend("auto", CPU, precision="bf16-mixed") == CPU_BACKENDS["bf16-mixed"] == "jit"
+    ort = importlib.util.find_spec("onnxruntime") is not None
+    assert CPU_BACKENDS["32-true"] == ("onnxruntime", "eager")
+    assert resolve_backend("auto", CPU) == ("onnxruntime" if ort else "eager")
+    assert resolve_backend("auto", CPU, precision="bf16-mixed") == "jit"
     assert prepare_dispnet(DispNet(max_disp=0.1), CPU, "auto", "bf16-mixed").backend == "jit"
     assert resolve_backend("auto", torch.device("cuda"), precision="bf16-mixed") == "eager"
+    assert resolve_backend("auto", torch.device("cuda")) == "eager"
     with pytest.raises(ConfigError, match=r"'eval\.backend'.*CPU only"):
         resolve_backend("jit", torch.device("cuda"), "eval.backend")
     with pytest.raises(ConfigError, match=r"'backend'.*expected one of auto, eager, jit"):
@@ -111,3 +114,16 @@ def test_compiled_backend_gives_the_plain_networks_disparity(net_and_images) -> 
     net, images, reference = net_and_images
     (out,) = prepare_dispnet(_copy(net), CPU, "compile")(images)
     torch.testing.assert_close(out, reference, rtol=1e-4, atol=1e-5)
+
+
+def test_auto_falls_back_to_eager_without_onnxruntime(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without onnxruntime installed, float32 ``auto`` on a CPU is ``eager`` (it never fails for want of
+    the optional package), while naming ``onnxruntime`` says what to install."""
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "onnxruntime" else real(name, *a)
+    )
+    assert resolve_backend("auto", CPU) == "eager"
+    assert prepare_dispnet(DispNet(max_disp=0.1), CPU, "auto").backend == "eager"
+    with pytest.raises(ConfigError, match="pip install onnxruntime"):
+        prepare_dispnet(DispNet(), CPU, "onnxruntime")

@@ -36,10 +36,11 @@ from undemon.errors import ConfigError, UndemonError
 from undemon.geometry import disp_to_depth
 
 #: The ``auto`` backend on a CPU per precision: the fastest one end to end (benchmarks/README.md). In
-#: float32 ``eager`` (``compile`` runs a batch faster, but its build costs more than it saves over an Eigen
-#: split; ``jit`` is slower); in bfloat16 ``jit`` (its fused, pre-reordered oneDNN convolutions beat eager
-#: autocast, which casts the weights on every call; built in under a second).
-CPU_BACKENDS: dict[str, str] = {"32-true": "eager", "bf16-mixed": "jit"}
+#: float32 ``onnxruntime`` where it is installed (``pip install -e ".[onnx]"``; built in about a second),
+#: else ``eager`` (``compile`` runs a batch faster, but its build costs more than it saves over an Eigen
+#: split; ``jit`` is slower); in bfloat16 ``jit`` (its fused, pre-reordered oneDNN convolutions beat
+#: eager autocast, which casts the weights on every call; built in under a second).
+CPU_BACKENDS: dict[str, tuple[str, ...]] = {"32-true": ("onnxruntime", "eager"), "bf16-mixed": ("jit",)}
 #: Largest accepted ``|Δ|`` of a prepared DispNet's finest disparity (fraction of the width) against the
 #: plain network, checked when it is built.
 INFERENCE_TOLERANCE = 1e-3
@@ -196,15 +197,23 @@ class PreparedDispNet:
 def resolve_backend(
     backend: str, device: torch.device, key: str = "backend", precision: str = "32-true"
 ) -> str:
-    """``auto`` -> the precision's :data:`CPU_BACKENDS` entry on a CPU, ``eager`` elsewhere; a CPU-only
-    backend on another device is a ConfigError naming ``key``."""
+    """``auto`` -> the first available backend of the precision's :data:`CPU_BACKENDS` on a CPU, ``eager``
+    elsewhere; a CPU-only backend on another device is a ConfigError naming ``key``."""
     if backend not in INFERENCE_BACKENDS:
         raise ConfigError(key, f"expected one of {', '.join(INFERENCE_BACKENDS)}, got {backend!r}")
     if backend == "auto":
-        return CPU_BACKENDS.get(precision, "eager") if device.type == "cpu" else "eager"
+        if device.type != "cpu":
+            return "eager"
+        candidates = CPU_BACKENDS.get(precision, ("eager",))
+        return next((name for name in candidates if _installed(name)), "eager")
     if backend in ("jit", "onnxruntime") and device.type != "cpu":
         raise ConfigError(key, f"the {backend} backend runs on the CPU only, got device {device}")
     return backend
+
+
+def _installed(backend: str) -> bool:
+    """Whether the package a backend runs on is importable (only ``onnxruntime`` is optional)."""
+    return backend != "onnxruntime" or importlib.util.find_spec("onnxruntime") is not None
 
 
 def prepare_dispnet(
@@ -238,7 +247,7 @@ def prepare_dispnet(
     bf16 = precision == "bf16-mixed"
     if bf16 and name == "onnxruntime":
         raise ConfigError("precision", "the onnxruntime backend runs in 32-true precision only")
-    if name == "onnxruntime" and importlib.util.find_spec("onnxruntime") is None:
+    if not _installed(name):
         raise ConfigError("backend", "the onnxruntime backend needs: pip install onnxruntime")
     memory_format = torch.channels_last if device.type == "cpu" else torch.contiguous_format
     dispnet = dispnet.to(device).eval()
