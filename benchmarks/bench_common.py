@@ -26,6 +26,7 @@ import multiprocessing
 import os
 import platform
 import resource
+import shlex
 import statistics
 import subprocess
 import sys
@@ -424,7 +425,7 @@ def command_line() -> str:
         script = script.resolve().relative_to(REPO_ROOT)
     except ValueError:
         pass
-    return " ".join(["python", str(script), *sys.argv[1:]])
+    return shlex.join(["python", str(script), *sys.argv[1:]])
 
 
 def finish(module: Any, result: dict[str, Any], usage: Usage, json_path: Path | None) -> None:

@@ -194,7 +194,10 @@ def run(quick: bool = False, repeats: int | None = None, variants: list[str] | N
 
     height, width = QUICK_SIZE if quick else FULL_SIZE
     repeats = repeats or (1 if quick else 5)
-    chosen = variants or list(QUICK_VARIANTS if quick else VARIANTS)
+    cpu = torch.device("cpu")
+    auto = [f"{resolve_backend('auto', cpu, precision=p)}/{p}" for p in ("32-true", "bf16-mixed")]
+    # The headline fractions are those of the auto backends: measured even in a smoke run.
+    chosen = variants or list(dict.fromkeys([*(QUICK_VARIANTS if quick else VARIANTS), *auto]))
     batches = (1, 2) if quick else BATCHES
     threads = torch.get_num_threads()
     stats = net_statistics(height, width)

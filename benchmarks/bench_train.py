@@ -416,8 +416,8 @@ DEFAULT_VARIANTS: tuple[str, ...] = ("bf16-mixed",)
 HEADLINE = "d_dis_p@64x128b8"
 HEADLINE_256 = "d_dis_p@256x512b4"
 #: The stereo-folder recipe's step (conf/experiment/stereo_folder.yaml: ``d_dis``, 256x320, batch 1, one
-#: frame, its ``init_disp``, the CPU's precision) on the benchmark world's images at that size.
-STEREO_FOLDER_CASE = "d_dis@256x320b1+stereo_folder"
+#: frame, its ``init_disp``, the CPU's precision) on the benchmark world's images at that size; its case
+#: is ``<model>@<h>x<w>b<batch>+stereo_folder``.
 STEREO_FOLDER = {
     "model_name": "d_dis",
     "height": 256,
@@ -471,15 +471,15 @@ def run(
         cases[f"d_dis_p@{ph}x{pw}b4"] = repeated_case(
             runs, model_name="d_dis_p", preset=preset, threads=threads, **paper
         )
+    stereo_case = ""
     if stereo_folder:
         from undemon.machine import cpu_precision
 
         recipe = {**STEREO_FOLDER, "precision": cpu_precision(), "steps": 6, "warmup": 2}
         if quick:  # the code path only, at the smoke size
             recipe.update(height=h, width=w, steps=steps, warmup=warmup, inline=True)
-        cases[STEREO_FOLDER_CASE] = repeated_case(
-            1 if quick else runs, **recipe, preset=preset, threads=threads
-        )
+        stereo_case = f"{recipe['model_name']}@{recipe['height']}x{recipe['width']}b1+stereo_folder"
+        cases[stereo_case] = repeated_case(1 if quick else runs, **recipe, preset=preset, threads=threads)
     losses = {
         f"{h}x{w}b{batch}": bc.run_isolated(
             "bench_train:loss_case",
@@ -498,8 +498,8 @@ def run(
         "runs": runs,
         "step_overhead_d_dis_p_eager": cases.get(headline, {}).get("overhead"),
         "step_overhead_d_dis_p_eager_256x512": cases.get(HEADLINE_256, {}).get("overhead"),
-        "step_overhead_stereo_folder": cases.get(STEREO_FOLDER_CASE, {}).get("overhead"),
-        "step_overhead_stereo_folder_precision": cases.get(STEREO_FOLDER_CASE, {}).get("precision"),
+        "step_overhead_stereo_folder": cases.get(stereo_case, {}).get("overhead"),
+        "step_overhead_stereo_folder_precision": cases.get(stereo_case, {}).get("precision"),
     }
 
 

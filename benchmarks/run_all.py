@@ -121,6 +121,14 @@ def targets_table(results: dict[str, Any]) -> bc.Table:
 def markdown(results: dict[str, Any]) -> str:
     """The README's results section from a results file: targets, then each topic's command and tables."""
     lines = [targets_table(results).markdown()]
+    detail = results.get("time_to_quality_detail")
+    if detail:
+        seeds = ", ".join(str(run.get("seed")) for run in detail.get("runs", []))
+        lines.append(
+            f"`time_to_quality`: {bc.format_significant(results.get('time_to_quality'))} training CPU-s "
+            f"(seeds {seeds}; {detail.get('definition')}; runs of {detail.get('commit')}; "
+            f"`{detail.get('command')}`)\n"
+        )
     for topic, section in ((t, results[t]) for t in TOPICS if t in results):
         usage = section.get("usage", {})
         lines.append(

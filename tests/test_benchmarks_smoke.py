@@ -65,7 +65,7 @@ def test_run_all_quick_writes_every_headline_key(
         assert "error" not in case, variant
         assert case["b1"]["max_abs_diff_vs_fp32"] <= 1e-3, variant
     assert "error" not in results["train"]["cases"]["d_dis_p@64x128b2"]
-    assert "error" not in results["train"]["cases"]["d_dis@256x320b1+stereo_folder"]
+    assert "error" not in results["train"]["cases"]["d_dis@64x128b1+stereo_folder"]
     assert set(results["train"]["losses"]["64x128b2"]["terms"]) == {"L1ap", "L2ap", "L3ap", "Lds", "Llr"}
     assert results["loader"]["cases"]["64x128b2+cache"]["identical_samples"] is True
     reference = results["eval"]["reference"]
