@@ -332,8 +332,9 @@ class TemporalAppearance(LossTerm):
                 # A per-sample 0/1 weight on both maps (constant over a sample's pixels, so it passes
                 # SSIM's 3x3 erosion unchanged): with every source real, the masked mean is the plain one.
                 keep = source_valid[:, i].to(warped.dtype).view(b, 1, 1, 1)
-                pair = tuple(m.masked(keep) for m in pair)
-            maps.extend(pair)
+                maps.extend(m.masked(keep) for m in pair)
+            else:
+                maps.extend(pair)
         return tuple(maps)
 
 
