@@ -195,9 +195,10 @@ def run(quick: bool = False, repeats: int | None = None, variants: list[str] | N
     height, width = QUICK_SIZE if quick else FULL_SIZE
     repeats = repeats or (1 if quick else 5)
     cpu = torch.device("cpu")
-    auto = [f"{resolve_backend('auto', cpu, precision=p)}/{p}" for p in ("32-true", "bf16-mixed")]
+    auto = {p: resolve_backend("auto", cpu, precision=p) for p in ("32-true", "bf16-mixed")}
     # The headline fractions are those of the auto backends: measured even in a smoke run.
-    chosen = variants or list(dict.fromkeys([*(QUICK_VARIANTS if quick else VARIANTS), *auto]))
+    auto_variants = [f"{backend}/{p}" for p, backend in auto.items()]
+    chosen = variants or list(dict.fromkeys([*(QUICK_VARIANTS if quick else VARIANTS), *auto_variants]))
     batches = (1, 2) if quick else BATCHES
     threads = torch.get_num_threads()
     stats = net_statistics(height, width)
@@ -222,19 +223,20 @@ def run(quick: bool = False, repeats: int | None = None, variants: list[str] | N
         "nets": stats,
         "inference": inference,
         "dispnet_gflops_per_image": gflops,
-        "default_backend": resolve_backend("auto", torch.device("cpu")),
-        "default_backend_bf16": resolve_backend("auto", torch.device("cpu"), precision="bf16-mixed"),
+        "default_backend": auto["32-true"],
+        "default_backend_bf16": auto["bf16-mixed"],
     }
     # The headline figures are what backend=auto runs (eval.py, predict.py), at the batch per
     # dtype; the best variant of each dtype is reported beside them.
-    for auto, precision, batch, key in (
-        (result["default_backend"], "32-true", 1, "dispnet_fp32_fraction"),
-        (result["default_backend_bf16"], "bf16-mixed", 8, "dispnet_bf16_fraction"),
+    for precision, batch, key in (
+        ("32-true", 1, "dispnet_fp32_fraction"),
+        ("bf16-mixed", 8, "dispnet_bf16_fraction"),
     ):
-        batch = batch if f"b{batch}" in inference.get(f"{auto}/{precision}", {}) else max(batches)
-        case = inference.get(f"{auto}/{precision}", {}).get(f"b{batch}", {})
-        result[key] = case.get("fraction_of_matmul")
-        result[f"{key}_config"] = f"{auto}/{precision} b{batch}"
+        variant = f"{auto[precision]}/{precision}"
+        measured = inference.get(variant, {})
+        batch = batch if f"b{batch}" in measured else max(batches)
+        result[key] = measured.get(f"b{batch}", {}).get("fraction_of_matmul")
+        result[f"{key}_config"] = f"{variant} b{batch}"
         best = best_case(inference, precision)
         result[f"{key}_best"] = best[1]["fraction_of_matmul"] if best else None
         result[f"{key}_best_config"] = best[0] if best else None

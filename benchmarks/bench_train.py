@@ -478,7 +478,8 @@ def run(
         recipe = {**STEREO_FOLDER, "precision": cpu_precision(), "steps": 6, "warmup": 2}
         if quick:  # the code path only, at the smoke size
             recipe.update(height=h, width=w, steps=steps, warmup=warmup, inline=True)
-        stereo_case = f"{recipe['model_name']}@{recipe['height']}x{recipe['width']}b1+stereo_folder"
+        size = f"{recipe['height']}x{recipe['width']}b{recipe['batch_size']}"
+        stereo_case = f"{recipe['model_name']}@{size}+stereo_folder"
         cases[stereo_case] = repeated_case(1 if quick else runs, **recipe, preset=preset, threads=threads)
     losses = {
         f"{h}x{w}b{batch}": bc.run_isolated(

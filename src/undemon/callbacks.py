@@ -19,6 +19,7 @@ import csv
 import io
 import logging
 import re
+import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Final
@@ -584,16 +585,12 @@ class RunClock(pl.Callback):
         return MachineUsage.now().cpu_seconds + live_children_cpu_seconds()
 
     def on_fit_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
-        import time
-
         self._start, self._start_wall, self._validation_total = self._cpu_seconds(), time.perf_counter(), 0.0
 
     def on_validation_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         self._validation_start = self._cpu_seconds()
 
     def on_validation_epoch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
-        import time
-
         if trainer.sanity_checking or self._start is None:
             return
         now = self._cpu_seconds()
