@@ -9,7 +9,7 @@
 #   python train.py model=d                  # the "D" ablation (DispNet only)
 #   python train.py experiment=smoke         # ~1 minute on the tiny synthetic world
 #   python train.py experiment=paper_kitti   # the paper's recipe on KITTI (GPU)
-#   python train.py -m hparams_search=ablation   # model={d,d_dis,d_dis_p} x seed={0,1,2}
+#   python train.py -m hparams_search=ablation   # model={d,d_dis,d_dis_p} x seed={0,...,4}
 #   python train.py resume=logs/train/runs/<date>   # continue that run in its own directory
 #   python train.py init_from=CKPT           # a new run starting from a checkpoint's weights (fine-tuning)
 #   python train.py debug=fast_dev_run       # debug=default|fast_dev_run|limit|overfit|profiler

@@ -53,7 +53,6 @@ class FakeUnDEMoN(pl.LightningModule):
         self.log(f"{stage}/recon_bis", bis)
         if self.dis:
             self.log(f"{stage}/recon_dis", 0.5 * bis)
-            self.log(f"{stage}/recon_combined", 1.5 * bis)
         return bis
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
@@ -162,16 +161,16 @@ def test_event_file_has_curves_layout_grids_and_metric_table(tmp_path: Path) -> 
     acc = _events(logger.log_dir)
     tags = acc.Tags()
 
-    # Figure 5: the three curves are separate scalars, drawn together by the custom-scalars layout.
+    # The two curves are separate scalars, drawn together by the custom-scalars layout.
     for stage in ("train", "val"):
-        for name in ("recon_bis", "recon_dis", "recon_combined"):
+        for name in ("recon_bis", "recon_dis"):
             assert f"{stage}/{name}" in tags["scalars"]
     layout = layout_pb2.Layout()
     layout.ParseFromString(acc.Tensors("custom_scalars__config__")[0].tensor_proto.string_val[0])
     charts = {c.title: list(c.multiline.tag) for cat in layout.category for c in cat.chart}
     assert charts == {
-        "train": ["^train/recon_bis$", "^train/recon_dis$", "^train/recon_combined$"],
-        "val": ["^val/recon_bis$", "^val/recon_dis$", "^val/recon_combined$"],
+        "train": ["^train/recon_bis$", "^train/recon_dis$"],
+        "val": ["^val/recon_bis$", "^val/recon_dis$"],
     }
 
     # Figures 4 and 6: one grid per view (6 rows) and a temporal grid (3 rows), 2 columns each, at the
@@ -411,11 +410,11 @@ def test_callback_configs_compose_and_instantiate(
     name = ckpt.format_checkpoint_name({"step": torch.tensor(40), monitor: torch.tensor(0.12345)})
     assert name == str(tmp_path / "checkpoints" / expected_name)
     assert built["metric_table"].output_dir == tmp_path
-    # Figure 5: BIS, DISNet and combined reconstruction losses in one chart each for train and val, the
-    # tags anchored as the regular expressions the Custom Scalars plugin matches.
+    # BIS and DISNet reconstruction losses in one chart each for train and val, the tags anchored as the
+    # regular expressions the Custom Scalars plugin matches.
     assert built["reconstruction_curves"].layout() == {
-        "reconstruction loss (BIS vs DIS vs combined)": {
-            stage: ["Multiline", [f"^{stage}/recon_{k}$" for k in ("bis", "dis", "combined")]]
+        "reconstruction loss (BIS vs DIS)": {
+            stage: ["Multiline", [f"^{stage}/recon_{k}$" for k in ("bis", "dis")]]
             for stage in ("train", "val")
         }
     }

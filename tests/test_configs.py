@@ -301,7 +301,7 @@ def test_ablation_sweep_is_a_multirun_over_models_and_seeds(compose_train) -> No
     assert cfg.hydra.mode == RunMode.MULTIRUN
     params = cfg.hydra.sweeper.params
     assert params.model.split(",") == ["d", "d_dis", "d_dis_p"]
-    assert params.seed.split(",") == ["0", "1", "2"]
+    assert params.seed.split(",") == ["0", "1", "2", "3", "4"]
 
 
 def test_ddp_cpu_is_two_gloo_processes(compose_train) -> None:

@@ -17,6 +17,7 @@ from undemon.config import OptimConfig
 from undemon.errors import ConfigError, UndemonError
 from undemon.geometry import image_pyramid
 from undemon.model import NonFiniteLossError, StepDecay, UnDEMoN
+from undemon.probe import DisparityGradients, term_gradients
 
 H, W = 64, 64
 NETS = {"d": ["dispnet"], "d_dis": ["dispnet", "disnet"], "d_dis_p": ["dispnet", "disnet", "posenet"]}
@@ -109,7 +110,7 @@ def test_loss_terms_per_model(name: str) -> None:
     total, logs = model.compute_losses(make_batch())
     expected = {"L1ap", "Lds", "Llr", "total", "recon_bis"}
     if "disnet" in NETS[name]:
-        expected |= {"L2ap", "recon_dis", "recon_combined"}
+        expected |= {"L2ap", "recon_dis"}
     if "posenet" in NETS[name]:
         expected |= {"L3ap"}
     assert set(logs) == expected
@@ -470,34 +471,29 @@ class _RecordingLogger(Logger):
         self.calls.append((int(step or 0), dict(metrics)))
 
 
-def test_combined_reconstruction_is_computed_only_on_the_logged_steps(tmp_path: Path) -> None:
-    model = make_model("d_dis")
-    decisions: list[bool] = []
-    original = model._logging_this_step
-
-    def spy() -> bool:
-        decisions.append(original())
-        return decisions[-1]
-
-    model._logging_this_step = spy  # type: ignore[method-assign]
+def test_disparity_gradients_are_logged_on_the_logged_steps(tmp_path: Path) -> None:
     logger = _RecordingLogger()
     trainer = Trainer(
-        max_steps=5,
+        max_steps=4,
         accelerator="cpu",
         logger=logger,
         log_every_n_steps=2,
+        callbacks=[DisparityGradients(("L1ap", "L2ap"))],
         enable_checkpointing=False,
         enable_progress_bar=False,
         enable_model_summary=False,
         default_root_dir=tmp_path,
         num_sanity_val_steps=0,
     )
-    trainer.fit(model, train_dataloaders=DataLoader(Batches(5), batch_size=1))
-    train_logs = [(step, m) for step, m in logger.calls if "train/total" in m]
-    # Steps 2 and 4 of 5 (log_every_n_steps = 2; logger steps count from 0): each has all three curves.
-    assert [step for step, _ in train_logs] == [1, 3]
-    curves = {"train/recon_bis", "train/recon_dis", "train/recon_combined"}
-    assert all(curves <= set(m) for _, m in train_logs)
-    assert decisions == [False, True, False, True, False]
-    # Without a trainer (direct calls, the benchmarks) every log is there.
-    assert "recon_combined" in make_model("d_dis").compute_losses(make_batch())[1]
+    trainer.fit(make_model("d_dis"), train_dataloaders=DataLoader(Batches(4), batch_size=1))
+    logged = [(step, m) for step, m in logger.calls if "grad/cos_L1ap_L2ap" in m]
+    # Steps 2 and 4 (logger steps 1, 3): the callback measures exactly the steps the logger writes.
+    assert [step for step, _ in logged] == [1, 3]
+    for _, m in logged:
+        assert -1.0 <= m["grad/cos_L1ap_L2ap"] <= 1.0
+        assert m["grad/L1ap_rms"] > 0 and m["grad/L2ap_rms"] > 0
+
+
+def test_term_gradients_name_a_missing_term() -> None:
+    with pytest.raises(KeyError, match="L2ap"):
+        term_gradients(make_model("d"), make_batch(), ("L1ap", "L2ap"))

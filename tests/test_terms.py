@@ -27,13 +27,13 @@ BEFORE = {
     "d_dis": (
         {"L1ap": 0.3404967188835144, "Lds": 0.0017281185137107968, "Llr": 0.007955647073686123,
          "recon_bis": 0.05865960940718651, "recon_dis": 0.5265344977378845, "L2ap": 4.341333389282227,
-         "recon_combined": 0.24177978932857513, "total": 4.691514015197754},
+         "total": 4.691514015197754},
         {"dispnet": 92.13026428222656, "disnet": 378.9364929199219},
     ),
     "d_dis_p": (
         {"L1ap": 0.3404967188835144, "Lds": 0.0017281185137107968, "Llr": 0.007955647073686123,
          "recon_bis": 0.05865960940718651, "recon_dis": 0.5265344977378845, "L2ap": 4.341333389282227,
-         "recon_combined": 0.24177978932857513, "L3ap": 0.28776049613952637, "total": 4.979274749755859},
+         "L3ap": 0.28776049613952637, "total": 4.979274749755859},
         {"dispnet": 92.1216049194336, "disnet": 378.9364929199219, "posenet": 250.986328125},
     ),
     "d_masked": (
@@ -44,9 +44,22 @@ BEFORE = {
     "d_dis_p_all_sources": (
         {"L1ap": 0.3404967188835144, "Lds": 0.0017281185137107968, "Llr": 0.007955647073686123,
          "recon_bis": 0.05865960940718651, "recon_dis": 0.5265344977378845, "L2ap": 4.341333389282227,
-         "recon_combined": 0.24177978932857513, "L3ap": 0.5710185170173645, "total": 5.262532711029053},
+         "L3ap": 0.5710185170173645, "total": 5.262532711029053},
         {"dispnet": 92.20442962646484, "disnet": 378.9364929199219, "posenet": 564.5964965820312},
     ),
+}  # fmt: skip
+#: What DISNet changed since (issue #28: it takes an unambiguous, scaled disparity and refines the bilinear
+#: warp, `DISNet.sample`): L2ap, recon_dis and the total of the cases with DISNet, and the gradients of
+#: DispNet (which L2ap reaches) and DISNet, printed by running this commit on the same batch; the other
+#: terms' values and PoseNet's gradient are still those of :data:`BEFORE`.
+DISNET_NOW = {
+    "d_dis": ({"L2ap": 0.8926288485527039, "recon_dis": 0.17608897387981415, "total": 1.2428091764450073},
+              {"dispnet": 104.77859497070312, "disnet": 1404.6351318359375}),
+    "d_dis_p": ({"L2ap": 0.8926288485527039, "recon_dis": 0.17608897387981415, "total": 1.5305697917938232},
+                {"dispnet": 104.7698745727539, "disnet": 1404.6351318359375}),
+    "d_dis_p_all_sources": (
+        {"L2ap": 0.8926288485527039, "recon_dis": 0.17608897387981415, "total": 1.8138282299041748},
+        {"dispnet": 104.84664916992188, "disnet": 1404.6351318359375}),
 }  # fmt: skip
 CASES = {
     "d": ("d", ()),
@@ -105,7 +118,8 @@ def test_the_shipped_terms_give_the_numbers_of_the_loss_they_replaced(case: str)
     model = UnDEMoN(model_config(name, *overrides, init_disp=0.03), height=H, width=W, num_frames=3)
     total, logs = model.compute_losses(fixed_batch())
     total.backward()
-    expected_logs, expected_grads = BEFORE[case]
+    now_logs, now_grads = DISNET_NOW.get(case, ({}, {}))
+    expected_logs, expected_grads = {**BEFORE[case][0], **now_logs}, {**BEFORE[case][1], **now_grads}
     assert set(logs) == set(expected_logs)
     for key, value in expected_logs.items():
         assert float(logs[key]) == pytest.approx(value, rel=2e-6, abs=1e-9), key
@@ -163,7 +177,7 @@ def test_a_term_logs_its_weighted_value_and_adds_it_to_the_total() -> None:
             "typo",
         ),
         (
-            {"L2ap": {"_target_": "undemon.terms.DISNetAppearance", "weight": 1}},
+            {"L2ap": {"_target_": "undemon.terms.DISNetAppearance", "weight": 1, "detach_disparity": False}},
             ["dispnet"],
             "L2ap",
             "disnet",

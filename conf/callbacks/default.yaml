@@ -8,7 +8,7 @@
 #   model_checkpoint      checkpoints/last.ckpt + the best one by val/abs_rel
 #   progress_bar          a bar over the run's steps with its ETA (plain lines when not on a terminal)
 #   lr_monitor            the learning rate of every parameter group (lr/dispnet, lr/disnet, lr/posenet)
-#   reconstruction_curves one TensorBoard chart of the BIS / DISNet / combined reconstruction loss (Fig. 5)
+#   reconstruction_curves one TensorBoard chart of the BIS / DISNet reconstruction loss
 #   image_grids           targets, BIS and DISNet reconstructions, disparity, error maps (Figs. 4 and 6)
 #   metric_table          depth metrics per validation: TensorBoard text + metrics_table.csv/.md
 #   trajectory_plot       odometry data: the chained validation trajectory vs the ground truth

@@ -7,6 +7,7 @@ data:
   height: 64       # 64x256 instead of 256x512: 8x fewer pixels per step; 256 wide for far disparities
   width: 256
   batch_size: 8    # monodepth's 8; the paper states none, paper_kitti takes UnDEMoN v1's 4
+  num_frames: 2    # the paper's snippet {I_t, I_t+1}: L3ap (form paper) trains no t-1 pose
   num_workers: 1
   dataset:
     gt_source: dense # val/test on the world's exact camera depth, not LiDAR-x (eval.py gives LiDAR-x)

@@ -8,9 +8,9 @@ to find the data, its ``.hydra/config.yaml``). Writes into OUT_DIR:
 - ``reconstructions.png``: one row per test frame: the left input image, the predicted left disparity
   (colour-mapped), the BIS reconstruction of the left view (the right image warped by that disparity) and
   the DISNet reconstruction of the left view (what the deep sampler makes of the same inputs).
-- ``recon_loss.png``: ``train/recon_bis``, ``train/recon_dis``, ``train/recon_combined`` (and the
-  ``val/`` points where the run logged them) against the optimizer step, read from the event files;
-  the paper's Figure 5.
+- ``recon_loss.png``: ``train/recon_bis``, ``train/recon_dis`` (and the ``val/`` points where the run
+  logged them) against the optimizer step, read from the event files. (The paper's Figure 5 compares
+  runs with and without DISNet: ``ablation_figures.py``.)
 
 Uses only the model's public API (``UnDEMoN.load_from_checkpoint``, ``reconstruct``) and ``undemon.viz``;
 images are read with PIL and resized as the data loader does (BOX filter to the network size). Drawn with
@@ -34,12 +34,10 @@ COLUMN_TITLES = ("input (left image)", "predicted disparity", "BIS reconstructio
 CURVE_COLOURS = {
     "recon_bis": (31, 119, 180),
     "recon_dis": (214, 39, 40),
-    "recon_combined": (44, 160, 44),
 }
 CURVE_LABELS = {
     "recon_bis": "BIS",
     "recon_dis": "DISNet",
-    "recon_combined": "BIS + DISNet (mean)",
 }
 
 

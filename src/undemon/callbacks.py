@@ -1,6 +1,6 @@
 """TensorBoard callbacks for the paper's figures and tables (configured under ``conf/callbacks/``).
 
-- :class:`ReconstructionCurves`: one chart of the BIS, DISNet and combined appearance losses (Figure 5).
+- :class:`ReconstructionCurves`: one chart of the BIS and DISNet appearance losses.
 - :class:`ImageGrids`: target view, BIS and DISNet reconstructions, colour-mapped disparity and error maps
   of a fixed validation batch, or of a fixed training batch in a fit without validation (Figures 4, 6).
 - :class:`MetricTable`: the depth metrics of every validation (and test) as a markdown table in
@@ -44,8 +44,7 @@ from undemon.viz import colorize, error_map, make_grid, per_sample_percentile
 log = logging.getLogger(__name__)
 
 RECONSTRUCTION_CURVES: Final[dict[str, list[str]]] = {
-    stage: [f"{stage}/recon_bis", f"{stage}/recon_dis", f"{stage}/recon_combined"]
-    for stage in ("train", "val")
+    stage: [f"{stage}/recon_bis", f"{stage}/recon_dis"] for stage in ("train", "val")
 }
 """Default charts of :class:`ReconstructionCurves`: chart title → the scalar tags drawn in it."""
 
@@ -59,13 +58,14 @@ def _tensorboard(trainer: pl.Trainer) -> Any | None:
 
 
 class ReconstructionCurves(pl.Callback):
-    """Draw the appearance losses of the bilinear sampler, of DISNet and of both in one TensorBoard chart.
+    """Draw the appearance losses of the bilinear sampler and of DISNet in one TensorBoard chart.
 
-    The model logs each loss as its own scalar (``train/recon_bis``, ``train/recon_dis``,
-    ``train/recon_combined`` and the ``val/`` ones); TensorBoard would put each in its own chart. This
-    callback registers a *custom scalars* layout (the "Custom Scalars" tab) with one multi-line chart per
-    entry of ``charts``, which reproduces the paper's Figure 5. Tags that a model does not log (DISNet's
-    with ``model=d``) simply have no line.
+    The model logs each loss as its own scalar (``train/recon_bis``, ``train/recon_dis`` and the ``val/``
+    ones); TensorBoard would put each in its own chart. This callback registers a *custom scalars* layout
+    (the "Custom Scalars" tab) with one multi-line chart per entry of ``charts``. Tags that a model does
+    not log (DISNet's with ``model=d``) simply have no line. (The paper's Figure 5, ``recon_bis`` of the
+    BIS-only model against the BIS + DISNet model over a sweep's seeds, is drawn by
+    ``docs/figures/ablation_figures.py`` from the sweep's event files.)
 
     Args:
         charts: chart title → scalar tags; defaults to :data:`RECONSTRUCTION_CURVES` (a train and a val
@@ -76,7 +76,7 @@ class ReconstructionCurves(pl.Callback):
     def __init__(
         self,
         charts: Mapping[str, Sequence[str]] | None = None,
-        category: str = "reconstruction loss (BIS vs DIS vs combined)",
+        category: str = "reconstruction loss (BIS vs DIS)",
     ) -> None:
         # Copy into plain containers: Hydra passes DictConfig/ListConfig, which the writer cannot serialise.
         self.charts = {str(k): [str(t) for t in v] for k, v in (charts or RECONSTRUCTION_CURVES).items()}

@@ -44,6 +44,7 @@ __all__ = [
     "CameraInfo",
     "DataConfig",
     "DepthProtocolConfig",
+    "DisnetConfig",
     "DispNetProtocolConfig",
     "EigenConfig",
     "EvalRunConfig",
@@ -139,6 +140,20 @@ class SpeedConfig:
 
 
 @dataclass
+class DisnetConfig:
+    """How DISNet is given the disparity (the paper leaves it open; docs/paper_recipe.md, results.md §11)."""
+
+    #: Rebuild the left view through the mirrored images, so both views are the same "shift by +d"
+    #: task; ``False``: the disparity channel carries the signed shift (``-d_l`` / ``+d_r``).
+    mirror: bool = True
+    #: Factor of the disparity channel; ``None`` = ``1 / max_disp``, which spans it over ~[0, 1].
+    disp_gain: float | None = None
+    #: What the heads' output is added to: ``none`` (the paper: the heads are the image), ``source`` (the
+    #: source image) or ``warp`` (the bilinear sampler's warp of it).
+    residual: str = "warp"
+
+
+@dataclass
 class ModelConfig:
     """Which nets exist and how they are trained (the three ablations are ``conf/model/*.yaml``)."""
 
@@ -149,6 +164,7 @@ class ModelConfig:
     max_disp: float = 0.3  # DispNet output range, fraction of width (paper: 0.3)
     init_disp: float | None = None  # DispNet output-bias initialisation, see DispNet; None = max_disp/2
     pose_scale: float = 0.1  # PoseNet output scale
+    disnet: DisnetConfig = field(default_factory=DisnetConfig)
     #: Abort training after this many consecutive non-finite losses (each one skips its step).
     nonfinite_patience: int = 5
     loss: LossConfig = field(default_factory=LossConfig)

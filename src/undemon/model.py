@@ -42,13 +42,13 @@ from undemon.config import (
     to_dataclass,
     validate_model_config,
 )
-from undemon.errors import UndemonError
+from undemon.errors import ConfigError, UndemonError
 from undemon.eval.metrics import DepthMetrics
 from undemon.eval.pose import PoseMetrics, window_from_sources, window_snippet
 from undemon.geometry import disp_to_depth, pose_vec_to_mat, warp_horizontal
 from undemon.inference import disparity_to_depth_at_gt, predict_disparity
 from undemon.losses import sum_of_means
-from undemon.nets import DISNet, DispNet, PoseNet
+from undemon.nets import DISNet, DispNet, PoseNet, stereo_sample
 from undemon.terms import LossInputs, Photometric, build_terms
 
 log = logging.getLogger(__name__)
@@ -83,6 +83,22 @@ class StepDecay:
 def schedule_milestones(total_steps: int, fractions: list[float]) -> list[int]:
     """Optimizer-step indices at which the lr changes: ``round(fraction · total_steps)``."""
     return [round(f * total_steps) for f in fractions]
+
+
+def build_disnet(cfg: ModelConfig) -> DISNet:
+    """DISNet as ``model.disnet`` configures it (``disp_gain`` ``None`` = ``1 / max_disp``).
+
+    Raises:
+        ConfigError: naming ``model.disnet.residual`` or ``model.disnet.disp_gain`` for a value DISNet
+            refuses.
+    """
+    dc = cfg.disnet
+    gain = 1.0 / cfg.max_disp if dc.disp_gain is None else dc.disp_gain
+    try:
+        return DISNet(disp_gain=gain, mirror=dc.mirror, residual=dc.residual)
+    except ValueError as err:
+        key = "residual" if "residual" in str(err) else "disp_gain"
+        raise ConfigError(f"model.disnet.{key}", str(err)) from None
 
 
 class UnDEMoN(LightningModule):
@@ -141,7 +157,7 @@ class UnDEMoN(LightningModule):
         self.dispnet = DispNet(max_disp=cfg.max_disp, init_disp=cfg.init_disp)
         # Off nets are not attributes at all (``hasattr(model, "disnet")`` is False).
         if "disnet" in cfg.nets:
-            self.disnet = DISNet()
+            self.disnet = build_disnet(cfg)
         if "posenet" in cfg.nets:
             self.posenet = PoseNet(num_frames, height, width, pose_scale=cfg.pose_scale)
         #: ``{name: (weight, term)}`` of ``model.loss.terms``.
@@ -199,8 +215,8 @@ class UnDEMoN(LightningModule):
 
         Returns ``(total, logs)``; ``logs`` holds every term of ``model.loss.terms`` by name as its
         weighted contribution to ``total``, the terms' diagnostics (``recon_bis``, ``recon_dis``: the
-        unweighted finest-scale appearance loss averaged over both views, the paper's Fig. 5 curves) and,
-        with DISNet, ``recon_combined`` on the steps the logger writes (see `_logging_this_step`).
+        unweighted finest-scale appearance loss averaged over both views; the paper's Fig. 5 compares
+        ``recon_bis`` of a ``model=d`` run with that of a ``model=d_dis`` run) and ``total``.
         """
         inputs = self.loss_inputs(batch)
         total = inputs.left.new_zeros(())
@@ -210,11 +226,6 @@ class UnDEMoN(LightningModule):
             total = total + value
             logs[name] = value.detach()
         logs.update(inputs.records)
-        # A diagnostic only (no gradient), so it is computed only on the steps the logger writes.
-        if self.has_disnet and self._logging_this_step():
-            with torch.no_grad():
-                combined = 0.5 * (inputs.bis(0) + inputs.dis(0))
-                logs["recon_combined"] = self._appearance(inputs.targets[0], combined)
         logs["total"] = total.detach()
         return total, logs
 
@@ -224,20 +235,6 @@ class UnDEMoN(LightningModule):
             return self.trainer
         except RuntimeError:  # Lightning: "... is not attached to a `Trainer`"
             return None
-
-    def _logging_this_step(self) -> bool:
-        """Whether the logger writes this training step's ``on_step`` values (always without a trainer).
-
-        Lightning writes the values logged during optimizer step ``n + 1`` (``global_step`` = ``n`` while
-        it runs) when ``n + 1`` is a multiple of ``log_every_n_steps``, or when the trainer is stopping;
-        values logged on other steps never reach the logger.
-        """
-        trainer = self._attached_trainer()
-        if trainer is None or not trainer.training:
-            return True
-        if trainer.fast_dev_run or trainer.should_stop:
-            return True
-        return (trainer.global_step + 1) % max(1, trainer.log_every_n_steps) == 0
 
     @torch.no_grad()
     def predict_source_transforms(self, batch: Mapping[str, Any]) -> Tensor:
@@ -299,10 +296,7 @@ class UnDEMoN(LightningModule):
         """Finest-scale BIS (and DISNet) reconstructions of both views, stacked [left; right]."""
         d_l, d_r = d0[:, 0:1], d0[:, 1:2]
         bis = warp_horizontal(torch.cat((right, left)), torch.cat((-d_l, d_r)))
-        dis = None
-        if self.has_disnet:
-            dis_in = torch.cat((torch.cat((right, d_l), 1), torch.cat((left, d_r), 1)))
-            dis = self.disnet(dis_in)[0]
+        dis = stereo_sample(self.disnet, left, right, d_l, d_r)[0] if self.has_disnet else None
         return bis, dis
 
     def _eval_step(self, batch: Mapping[str, Any], stage: str) -> None:
@@ -323,7 +317,6 @@ class UnDEMoN(LightningModule):
         curves = {f"{stage}/recon_bis": self._appearance(target, bis)}
         if dis is not None:
             curves[f"{stage}/recon_dis"] = self._appearance(target, dis)
-            curves[f"{stage}/recon_combined"] = self._appearance(target, 0.5 * (bis + dis))
         self.log_dict(curves, on_step=False, on_epoch=True, sync_dist=True, batch_size=left.shape[0])
 
     def _update_depth_metrics(self, batch: Mapping[str, Any], d0: Tensor, metric: DepthMetrics) -> None:

@@ -51,6 +51,7 @@ from undemon.losses import (
     smoothness_weight,
     sum_of_means,
 )
+from undemon.nets.disnet import stereo_sample
 
 __all__ = [
     "L3AP_FORMS",
@@ -159,19 +160,18 @@ class LossInputs:
 
         return self._cached(("bis", scale), compute)
 
-    def dis(self, scale: int) -> Tensor:
-        """DISNet's reconstructions ``[I''_l; I''_r]`` ``2B,3,h,w`` at ``scale``:
-        ``I''_l = DISNet(I_r, d_l)``, ``I''_r = DISNet(I_l, d_r)`` with DispNet's finest disparities (one
-        DISNet pass serves every scale)."""
+    def dis(self, scale: int, detach_disparity: bool = False) -> Tensor:
+        """DISNet's reconstructions ``[I''_l; I''_r]`` ``2B,3,h,w`` at ``scale``
+        (`~undemon.nets.disnet.stereo_sample`: ``I''_l`` from ``(I_r, d_l)``, ``I''_r`` from ``(I_l, d_r)``)
+        with DispNet's finest disparities (one DISNet pass serves every scale), detached from DispNet's
+        graph with ``detach_disparity``."""
 
         def compute() -> list[Tensor]:
-            d0 = self.disps[0]
-            dis_in = torch.cat(
-                (torch.cat((self.right, d0[:, 0:1]), 1), torch.cat((self.left, d0[:, 1:2]), 1))
-            )
-            return [o.to(self.left.dtype) for o in self.nets["disnet"](dis_in)]
+            d0 = self.disps[0].detach() if detach_disparity else self.disps[0]
+            outputs = stereo_sample(self.nets["disnet"], self.left, self.right, d0[:, 0:1], d0[:, 1:2])
+            return [o.to(self.left.dtype) for o in outputs]
 
-        return self._cached("dis", compute)[scale]
+        return self._cached(("dis", detach_disparity), compute)[scale]
 
     def source_transforms(self) -> Tensor:
         """PoseNet's ``T_{t→source_i}`` ``B,S,4,4`` for the batch's snippet (input ``[target, sources…]``)."""
@@ -286,13 +286,21 @@ class BilinearStereoAppearance(LossTerm):
 
 class DISNetAppearance(LossTerm):
     """L2ap: each view against DISNet's reconstruction of it (the 4 outputs vs the target pyramid).
-    Gradients reach DispNet through DISNet's disparity channel."""
+    Gradients reach DispNet through DISNet's disparity channel.
+
+    Args:
+        detach_disparity: DISNet trains on DispNet's disparity without passing L2ap's gradient back to
+            DispNet (a control: DispNet then learns from the other terms alone).
+    """
 
     needs = ("disnet",)
     finest_record = "recon_dis"
 
+    def __init__(self, detach_disparity: bool) -> None:
+        self.detach_disparity = bool(detach_disparity)
+
     def maps(self, inputs: LossInputs, scale: int) -> tuple[LossMap, ...]:
-        return inputs.photometric.appearance(inputs.targets[scale], inputs.dis(scale))
+        return inputs.photometric.appearance(inputs.targets[scale], inputs.dis(scale, self.detach_disparity))
 
     def scale_weight(self, scale: int) -> float:
         return _BOTH_VIEWS
