@@ -81,14 +81,13 @@ class RepeatBatch:
 
 def bare_inputs(model: Any, batch: dict[str, Any]) -> dict[str, Any]:
     """Inputs of the nets' bare forward, shaped as in ``UnDEMoN.compute_losses``: DispNet's left image,
-    DISNet's images (``[right; left]``, its disparity channel comes from DispNet in `bare_step`) and
-    PoseNet's snippet."""
+    DISNet's stereo pair (its disparities come from DispNet in `bare_step`) and PoseNet's snippet."""
     import torch
 
     left, right = batch["left"], batch["right"]
     inputs: dict[str, Any] = {"dispnet": left}
     if model.has_disnet:
-        inputs["disnet"] = torch.cat((right, left))
+        inputs["disnet"] = (left, right)
     if model.has_posenet:
         inputs["posenet"] = torch.cat((left, batch["sources"].flatten(1, 2)), dim=1)
     return inputs
@@ -98,15 +97,17 @@ def bare_step(model: Any, inputs: dict[str, Any], autocast_dtype: Any = None) ->
     """Forward + backward of every net with a trivial loss (the sum of the output means), then drop the
     gradients.
 
-    The nets are wired as in the model: DISNet's disparity channel is DispNet's finest ``[d_l; d_r]``,
-    so the backward runs through DISNet's input into DispNet as the full step's does; that is network
-    work, not loss overhead. ``autocast_dtype`` (e.g. ``torch.bfloat16``) runs the forward under
-    autocast, as the Trainer's ``bf16-mixed`` precision does for the full step, so the two stay
-    comparable.
+    The nets are wired as in the model: DISNet rebuilds both views from DispNet's finest ``d_l``, ``d_r``
+    (`~undemon.nets.disnet.stereo_sample`), so the backward runs through DISNet's input into DispNet as
+    the full step's does; that is network work, not loss overhead. ``autocast_dtype`` (e.g.
+    ``torch.bfloat16``) runs the forward under autocast, as the Trainer's ``bf16-mixed`` precision does
+    for the full step, so the two stay comparable.
     """
     import contextlib
 
     import torch
+
+    from undemon.nets import stereo_sample
 
     device_type = next(model.parameters()).device.type
     autocast = (
@@ -117,9 +118,9 @@ def bare_step(model: Any, inputs: dict[str, Any], autocast_dtype: Any = None) ->
     with torch.enable_grad(), autocast:
         outputs = list(model.dispnet(inputs["dispnet"]))
         if model.has_disnet:
-            d0 = outputs[0].to(inputs["disnet"].dtype)
-            disp = torch.cat((d0[:, 0:1], d0[:, 1:2]))  # d_l with the right image, d_r with the left
-            outputs += model.disnet(torch.cat((inputs["disnet"], disp), 1))
+            left, right = inputs["disnet"]
+            d0 = outputs[0].to(left.dtype)
+            outputs += stereo_sample(model.disnet, left, right, d0[:, 0:1], d0[:, 1:2])
         if model.has_posenet:
             outputs.append(model.posenet(inputs["posenet"]))
         loss = sum(o.float().mean() for o in outputs)
@@ -368,16 +369,13 @@ def loss_case(
         "baseline": torch.full((batch,), 0.54),
     }
     with torch.no_grad():
-        outputs = {name: net(_net_input(name, step, model)) for name, net in model.nets().items()}
+        outputs = {name: _net_output(name, net, step, model) for name, net in model.nets().items()}
 
     def leaf(value: Any) -> Any:
         return tuple(leaf(v) for v in value) if isinstance(value, tuple) else value.clone().requires_grad_()
 
-    def returning(value: Any) -> Any:
-        return lambda _input: value
-
     def one_term(term: Any, weight: float) -> None:
-        nets = {name: returning(leaf(out)) for name, out in outputs.items()}
+        nets = {name: _Fixed(leaf(out)) for name, out in outputs.items()}
         (weight * term(LossInputs(nets, step, model.cfg.loss.num_scales, model.photometric))).backward()
 
     out: dict[str, Any] = {"size": [height, width], "batch": batch, "model": model_name, "terms": {}}
@@ -387,17 +385,32 @@ def loss_case(
     return out
 
 
-def _net_input(name: str, step: dict[str, Any], model: Any) -> Any:
-    """A net's input in a training step of ``model`` (DISNet's disparity channel from a constant)."""
+class _Fixed:
+    """A net whose outputs are fixed: calling it, or DISNet's ``sample``, returns them."""
+
+    def __init__(self, value: Any) -> None:
+        self.value = value
+
+    def __call__(self, _input: Any) -> Any:
+        return self.value
+
+    def sample(self, *_args: Any) -> list[Any]:
+        return list(self.value)
+
+
+def _net_output(name: str, net: Any, step: dict[str, Any], model: Any) -> Any:
+    """A net's output in a training step of ``model`` (DISNet's disparities a constant)."""
     import torch
+
+    from undemon.nets import stereo_sample
 
     left, right = step["left"], step["right"]
     if name == "dispnet":
-        return left
+        return net(left)
     if name == "disnet":
         disp = torch.full_like(left[:, :1], model.cfg.init_disp or 0.03)
-        return torch.cat((torch.cat((right, disp), 1), torch.cat((left, disp), 1)))
-    return torch.cat((left, step["sources"].flatten(1, 2)), dim=1)
+        return tuple(stereo_sample(net, left, right, disp, disp))
+    return net(torch.cat((left, step["sources"].flatten(1, 2)), dim=1))
 
 
 # -------------------------------------------------------------------------------------------- run

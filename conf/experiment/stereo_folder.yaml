@@ -25,7 +25,6 @@ model:
     fused: true
 
 trainer:
-  precision: ${undemon_cpu_precision:}
   max_steps: 600
   val_check_interval: 300
   log_every_n_steps: 50

@@ -26,7 +26,6 @@ model:
     fused: true    # fused Adam: the same update in one kernel, faster on the CPU
 
 trainer:
-  precision: ${undemon_cpu_precision:}  # bf16 autocast where the CPU has native bf16, fp32 elsewhere
   max_steps: 400   # 400 instead of 240K steps, validation at 200 and 400
   val_check_interval: 200
   log_every_n_steps: 20

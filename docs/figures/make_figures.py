@@ -143,7 +143,7 @@ Series = tuple[str, tuple[int, int, int], list[tuple[int, float]], str]
 
 def plot_png(series: list[Series], out: Path, title: str, size: tuple[int, int] = (760, 420)) -> None:
     """Draw ``series`` against the optimizer step (a line through the points, or a ring at each) into a
-    PNG with ticks, a light grid and the legend on the right."""
+    PNG with ticks, a light grid and the legend on the right (series with an empty label stay out of it)."""
     width, height = size
     left, right, top, bottom = 70, 190, 34, 46
     x0, y0, x1, y1 = left, top, width - right, height - bottom
@@ -184,14 +184,18 @@ def plot_png(series: list[Series], out: Path, title: str, size: tuple[int, int] 
     draw.text(((x0 + x1) / 2 - 40, y1 + 26), "optimizer step", fill="black")
     draw.text((x0, 12), title, fill="black")
 
-    for row, (label, colour, points, kind) in enumerate(series):
+    row = 0
+    for label, colour, points, kind in series:
         if kind == "line":
             if len(points) > 1:
                 draw.line([px(s, v) for s, v in points], fill=colour, width=2)
         for s, v in points if kind == "dot" else ():
             x, y = px(s, v)
             draw.ellipse((x - 4, y - 4, x + 4, y + 4), outline=colour, width=2)
+        if not label:  # drawn, not in the legend
+            continue
         ly, lx = y0 + 6 + 16 * row, x1 + 12
+        row += 1
         if kind == "line":
             draw.line((lx, ly + 6, lx + 22, ly + 6), fill=colour, width=2)
         else:

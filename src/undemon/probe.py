@@ -158,7 +158,7 @@ class DisparityGradients(Callback):
     def on_train_batch_start(
         self, trainer: Trainer, pl_module: LightningModule, batch: Mapping[str, Any], batch_idx: int
     ) -> None:
-        every = self.every_n_steps or max(1, trainer.log_every_n_steps)
+        every = self.every_n_steps or max(1, int(getattr(trainer, "log_every_n_steps", 1)))
         # Lightning writes the values of step n when n + 1 is a multiple of log_every_n_steps.
         if (trainer.global_step + 1) % every:
             return

@@ -59,7 +59,8 @@ def load(ckpt: Path) -> tuple[UnDEMoN, dict[str, Any]]:
         for node in hparams["model"]["loss"]["terms"].values():
             if node.get("_target_") == "undemon.terms.DISNetAppearance":
                 node.setdefault("detach_disparity", False)
-    model = UnDEMoN(**{k: hparams.get(k) for k in inspect.signature(UnDEMoN).parameters})
+    arguments: dict[str, Any] = {k: hparams.get(k) for k in inspect.signature(UnDEMoN).parameters}
+    model = UnDEMoN(**arguments)
     if not model.has_disnet:
         raise DataError(ckpt, "the run has no DISNet (model=d): nothing to probe")
     if legacy:
