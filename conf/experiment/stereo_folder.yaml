@@ -17,6 +17,7 @@ data:
 
 model:
   init_disp: 0.05
+  disnet: {residual: none}  # the paper's heads: the warp residual took Motorcycle's EPE 3.5 -> 11.4 px (§11.9)
   loss:
     terms:
       L1ap: {mask_out_of_view: true}
